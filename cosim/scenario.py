@@ -1,0 +1,335 @@
+"""Scenario files: the YAML a user writes, validated into frozen records.
+
+Every error names the key path and the line (`wind.speed_mps (wind-12.yaml,
+line 14): must be <= 25, got 30.0`). Unknown keys are errors, so a misspelt key
+never silently falls back to a default. The records here are the schema only;
+`cosim/world.py` turns them into the simulation's parts and the onboard
+mission's configuration.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cosim.errors import UserError
+from cosim.geo import GeoOrigin
+from cosim.yamlpath import Doc, Section, load_yaml
+
+MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
+TURBULENCE = ("none", "light", "moderate", "severe")
+PROBE_MODELS = ("paper", "android", "ios")
+MULTI = ("single", "sequential", "max")
+
+
+@dataclass(frozen=True)
+class AreaSpec:
+    origin: GeoOrigin  # south-west corner, on the ground
+    width_m: float  # east extent
+    height_m: float  # north extent
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    alt_m: float  # above ground
+    airspeed_mps: float
+    loiter_radius_m: float
+    start_en: tuple[float, float]
+    start_heading_deg: float
+    home_en: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class GustSpec:
+    start_s: float
+    duration_s: float
+    amplitude_mps: float
+    from_deg: float
+
+
+@dataclass(frozen=True)
+class WindSpec:
+    speed_mps: float = 0.0
+    from_deg: float = 0.0  # direction the wind comes from, degrees clockwise from north
+    turbulence: str = "none"
+    gust: GustSpec | None = None
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    model: str = "paper"  # paper | android | ios
+    dt_s: float = 20.0  # paper model: inter-transmission time uniform in [dt - eps, dt + eps]
+    eps_s: float = 5.0
+    mac_randomisation: bool = False
+
+
+@dataclass(frozen=True)
+class DeviceSpec:
+    mac: str
+    position_en: tuple[float, float] | None  # None: drawn uniformly in the area from the seed
+    eirp_dbm: float
+    probe: ProbeSpec
+    walk_speed_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    model: str = "log_distance"  # log_distance | empirical
+    exponent: float = 2.2
+    loss_1m_db: float = 40.0
+    shadowing_sigma_db: float = 5.0
+    decorrelation_m: float = 50.0
+    fast_fading_sigma_db: float = 2.0
+    sensitivity_dbm: float = -90.0
+    loss_curve_width_db: float = 3.0
+    survey_csv: Path | None = None  # empirical model: (distance_m, rssi_dbm) rows of a real survey
+    wifi_channel: int = 6
+
+
+@dataclass(frozen=True)
+class GpsSpec:
+    rate_hz: float = 5.0
+    sigma_m: float = 2.5
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    n_init: int = 3
+    n_candidates: int = 350
+    lengthscale: float | None = 0.2  # on the area scaled to the unit square (the paper's l)
+    sigma_noise: float | None = 4.47
+    sigma_f: float | None = 3.32
+    fit_hyperparams: bool = False
+    delta_m: float = 25.0
+    k_stable: int = 4
+    multi: str = "single"
+
+
+@dataclass(frozen=True)
+class BatterySpec:
+    capacity_wh: float = 24.0
+    reserve_pct: float = 20.0
+
+
+@dataclass(frozen=True)
+class BudgetSpec:
+    search_s: float = 900.0  # time from the start of the mission to the end of the search
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    path: Path | None
+    seed: int
+    area: AreaSpec
+    flight: FlightSpec
+    wind: WindSpec
+    devices: tuple[DeviceSpec, ...]
+    channel: ChannelSpec
+    gps: GpsSpec
+    planner: PlannerSpec
+    battery: BatterySpec
+    budget: BudgetSpec
+    overrides: tuple[str, ...] = field(default=())
+
+    def with_seed(self, seed: int) -> "Scenario":
+        from dataclasses import replace
+
+        return replace(self, seed=int(seed))
+
+
+def _pair(sec: Section, key: str, default=None) -> tuple[float, float] | None:
+    value = sec.raw(key, default)
+    if value is None:
+        return None
+    path = sec.path + (key,)
+    if isinstance(value, dict):
+        sub = sec.sub(key)
+        pair = (sub.number("east_m"), sub.number("north_m"))
+        sub.done()
+        return pair
+    if (not isinstance(value, list) or len(value) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+        raise sec.doc.error(path, f"must be [east_m, north_m], got {value!r}")
+    return float(value[0]), float(value[1])
+
+
+def _area(doc: Doc) -> AreaSpec:
+    sec = Section(doc, ("area",), required=True)
+    o = sec.sub("origin", required=True)
+    try:
+        origin = GeoOrigin(o.number("lat_deg", lo=-89.9, hi=89.9), o.number("lon_deg", lo=-180, hi=180),
+                           o.number("alt_m", 0.0, lo=-500, hi=9000))
+    except ValueError as exc:
+        raise doc.error(("area", "origin"), str(exc)) from None
+    o.done()
+    area = AreaSpec(origin, sec.number("width_m", lo=50, hi=20000), sec.number("height_m", lo=50, hi=20000))
+    sec.done()
+    return area
+
+
+def _inside(doc: Doc, path: tuple, en: tuple[float, float], area: AreaSpec, margin_m: float = 0.0) -> None:
+    e, n = en
+    if not (-margin_m <= e <= area.width_m + margin_m and -margin_m <= n <= area.height_m + margin_m):
+        raise doc.error(path, f"({e:g}, {n:g}) is outside the area 0..{area.width_m:g} x 0..{area.height_m:g} m")
+
+
+def _flight(doc: Doc, area: AreaSpec) -> FlightSpec:
+    sec = Section(doc, ("flight",))
+    alt = sec.number("alt_m", 80.0, lo=20, hi=500)
+    airspeed = sec.number("airspeed_mps", 15.8, lo=11.0, hi=25.0)
+    radius = sec.number("loiter_radius_m", 60.0, lo=30, hi=500)
+    # The paper's scan starts at the upper-left (north-west) corner.
+    start = _pair(sec, "start_en", [0.0, area.height_m])
+    _inside(doc, ("flight", "start_en"), start, area, margin_m=500)
+    heading = sec.number("start_heading_deg", 90.0, lo=0, hi=360)
+    home = _pair(sec, "home_en", list(start))
+    _inside(doc, ("flight", "home_en"), home, area, margin_m=2000)
+    sec.done()
+    return FlightSpec(alt, airspeed, radius, start, heading, home)
+
+
+def _wind(doc: Doc) -> WindSpec:
+    sec = Section(doc, ("wind",))
+    speed = sec.number("speed_mps", 0.0, lo=0, hi=25)
+    from_deg = sec.number("from_deg", 0.0, lo=0, hi=360)
+    turbulence = sec.choice("turbulence", TURBULENCE, "none")
+    gust = None
+    if sec.raw("gust", None) is not None:
+        g = sec.sub("gust")
+        gust = GustSpec(g.number("start_s", lo=0), g.number("duration_s", lo=0.1, hi=600),
+                        g.number("amplitude_mps", lo=0, hi=15), g.number("from_deg", from_deg, lo=0, hi=360))
+        g.done()
+        if speed + gust.amplitude_mps > 25:
+            raise doc.error(("wind", "gust", "amplitude_mps"), f"wind plus gust is {speed + gust.amplitude_mps:g} m/s, above 25 m/s")
+    sec.done()
+    return WindSpec(speed, from_deg, turbulence, gust)
+
+
+def _devices(doc: Doc, area: AreaSpec) -> tuple[DeviceSpec, ...]:
+    items = doc.data.get("devices")
+    if not isinstance(items, list) or not items:
+        raise doc.error(("devices",), "must be a non-empty list of devices (mac, position, eirp_dbm, probe)")
+    devices, seen = [], set()
+    for i, _ in enumerate(items):
+        sec = Section(doc, ("devices", i))
+        mac = sec.text("mac", f"02:00:00:00:00:{i + 1:02x}").lower()
+        if not MAC_RE.match(mac):
+            raise doc.error(("devices", i, "mac"), f"{mac!r} is not a MAC address like 02:00:00:00:00:01")
+        if mac in seen:
+            raise doc.error(("devices", i, "mac"), f"{mac} is used by two devices")
+        seen.add(mac)
+        raw_pos = sec.raw("position", "random")
+        if raw_pos == "random":
+            pos = None
+        else:
+            pos = _pair(sec, "position")
+            _inside(doc, ("devices", i, "position"), pos, area)
+        eirp = sec.number("eirp_dbm", 15.0, lo=-10, hi=30)
+        p = sec.sub("probe")
+        model = p.choice("model", PROBE_MODELS, "paper")
+        dt = p.number("dt_s", 20.0, lo=0.05, hi=600)
+        eps = p.number("eps_s", min(5.0, dt), lo=0, hi=dt)
+        probe = ProbeSpec(model, dt, eps, p.flag("mac_randomisation", False))
+        p.done()
+        walk = sec.number("walk_speed_mps", 0.0, lo=0, hi=3)
+        sec.done()
+        devices.append(DeviceSpec(mac, pos, eirp, probe, walk))
+    return tuple(devices)
+
+
+def _channel(doc: Doc, base: Path | None) -> ChannelSpec:
+    sec = Section(doc, ("channel",))
+    model = sec.choice("model", ("log_distance", "empirical"), "log_distance")
+    d = ChannelSpec()
+    survey = None
+    if model == "empirical":
+        text = sec.text("survey_csv")
+        survey = (base / text) if base and not Path(text).is_absolute() else Path(text)
+        if not survey.is_file():
+            raise doc.error(("channel", "survey_csv"), f"file {survey} not found")
+    spec = ChannelSpec(
+        model=model,
+        exponent=sec.number("exponent", d.exponent, lo=1.5, hi=5),
+        loss_1m_db=sec.number("loss_1m_db", d.loss_1m_db, lo=20, hi=80),
+        shadowing_sigma_db=sec.number("shadowing_sigma_db", d.shadowing_sigma_db, lo=0, hi=15),
+        decorrelation_m=sec.number("decorrelation_m", d.decorrelation_m, lo=1, hi=2000),
+        fast_fading_sigma_db=sec.number("fast_fading_sigma_db", d.fast_fading_sigma_db, lo=0, hi=15),
+        sensitivity_dbm=sec.number("sensitivity_dbm", d.sensitivity_dbm, lo=-110, hi=-50),
+        loss_curve_width_db=sec.number("loss_curve_width_db", d.loss_curve_width_db, lo=0.1, hi=20),
+        survey_csv=survey,
+        wifi_channel=sec.number("wifi_channel", d.wifi_channel, lo=1, hi=14, integer=True),
+    )
+    sec.done()
+    return spec
+
+
+def _planner(doc: Doc) -> PlannerSpec:
+    sec = Section(doc, ("planner",))
+    d = PlannerSpec()
+    hp = sec.raw("hyperparams", None)
+    fit = hp == "fit"
+    ls, sn, sf = d.lengthscale, d.sigma_noise, d.sigma_f
+    if isinstance(hp, dict):
+        h = sec.sub("hyperparams")
+        ls = h.number("lengthscale", ls, lo=0.001, hi=10, lo_open=True)
+        sn = h.number("sigma_noise", sn, lo=0.01, hi=50)
+        sf = h.number("sigma_f", sf, lo=0.01, hi=100)
+        h.done()
+    elif hp is not None and not fit:
+        raise doc.error(("planner", "hyperparams"), f"must be a mapping (lengthscale, sigma_noise, sigma_f) or 'fit', got {hp!r}")
+    spec = PlannerSpec(
+        n_init=sec.number("n_init", d.n_init, lo=1, hi=50, integer=True),
+        n_candidates=sec.number("n_candidates", d.n_candidates, lo=10, hi=100000, integer=True),
+        lengthscale=ls, sigma_noise=sn, sigma_f=sf, fit_hyperparams=fit,
+        delta_m=sec.number("delta_m", d.delta_m, lo=1, hi=1000),
+        k_stable=sec.number("k_stable", d.k_stable, lo=2, hi=50, integer=True),
+        multi=sec.choice("multi", MULTI, d.multi),
+    )
+    sec.done()
+    return spec
+
+
+def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...] = ()) -> Scenario:
+    top = Section(doc, ())
+    name = top.text("name", path.stem if path else "scenario")
+    seed = top.number("seed", 0, lo=0, hi=2**32 - 1, integer=True)
+    area = _area(doc)
+    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget"}
+    gps_sec = Section(doc, ("gps",))
+    gps = GpsSpec(gps_sec.number("rate_hz", 5.0, lo=1, hi=20), gps_sec.number("sigma_m", 2.5, lo=0, hi=20))
+    gps_sec.done()
+    bat = Section(doc, ("battery",))
+    battery = BatterySpec(bat.number("capacity_wh", 24.0, lo=1, hi=500), bat.number("reserve_pct", 20.0, lo=0, hi=90))
+    bat.done()
+    bud = Section(doc, ("budget",))
+    budget = BudgetSpec(bud.number("search_s", 900.0, lo=60, hi=6 * 3600))
+    bud.done()
+    scenario = Scenario(
+        name=name, path=path, seed=seed, area=area, flight=_flight(doc, area), wind=_wind(doc),
+        devices=_devices(doc, area), channel=_channel(doc, path.parent if path else None), gps=gps,
+        planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides),
+    )
+    top.done()
+    if scenario.planner.multi == "single" and len(scenario.devices) > 1:
+        raise doc.error(("planner", "multi"), f"'single' locates one device but {len(scenario.devices)} are listed; use sequential or max")
+    return scenario
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read and validate a scenario file; `overrides` are 'key.path=value' strings."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise UserError(f"scenario file {path} not found") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise UserError(f"cannot read scenario file {path}: {exc}") from None
+    doc = load_yaml(text, path.name)
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set {item!r}: expected key.path=value")
+        doc.set(key.strip(), value.strip())
+    return parse_scenario(doc, path, tuple(overrides))
