@@ -25,10 +25,10 @@ def _to_python(node, path: tuple, lines: dict, source: str):
         out = {}
         for key_node, value_node in node.value:
             if not isinstance(key_node, yaml.ScalarNode):
-                raise UserError(f"{source}:{key_node.start_mark.line + 1}: keys must be plain names")
+                raise UserError(f"{source}, line {key_node.start_mark.line + 1}: keys must be plain names")
             key = key_node.value
             if key in out:
-                raise UserError(f"{source}:{key_node.start_mark.line + 1}: duplicate key {'.'.join(map(str, path + (key,)))}")
+                raise UserError(f"{source}, line {key_node.start_mark.line + 1}: duplicate key {'.'.join(map(str, path + (key,)))}")
             out[key] = _to_python(value_node, path + (key,), lines, source)
         return out
     if isinstance(node, yaml.SequenceNode):
@@ -92,14 +92,14 @@ def load_yaml(text: str, source: str) -> Doc:
         root = yaml.compose(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        where = f"{source}:{mark.line + 1}" if mark else source
+        where = f"{source}, line {mark.line + 1}" if mark else source
         raise UserError(f"{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
     if root is None:
         raise UserError(f"{source}: the file is empty")
     lines: dict = {}
     data = _to_python(root, (), lines, source)
     if not isinstance(data, dict):
-        raise UserError(f"{source}:1: a scenario is a mapping of sections (area, flight, devices, ...)")
+        raise UserError(f"{source}, line 1: a scenario is a mapping of sections (area, flight, devices, ...)")
     return Doc(data, source, lines)
 
 

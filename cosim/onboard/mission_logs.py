@@ -1,0 +1,49 @@
+"""The mission's run-folder logs, written as they happen and flushed row by row.
+
+`track.csv` (the vehicle as it reports itself), `packets.csv` (every frame kept,
+placed where the position filter says the drone was), `estimates.csv` (each new
+estimate of each device), and `flight.tlog` through the link's message hook. A
+crash or Ctrl-C loses at most the row being written.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+TRACK_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "east_m", "north_m", "up_m", "groundspeed_mps",
+                 "airspeed_mps", "mode", "battery_pct", "energy_used_wh", "phase")
+PACKET_COLUMNS = ("t_s", "mac", "rssi_dbm", "seq", "channel", "east_m", "north_m", "up_m")
+ESTIMATE_COLUMNS = ("t_s", "mac", "east_m", "north_m", "n_measurements", "converged")
+
+
+class _CsvLog:
+    def __init__(self, path: Path, columns: tuple[str, ...]):
+        self._fh = open(path, "w", newline="")
+        self._writer = csv.writer(self._fh)
+        self._writer.writerow(columns)
+        self._fh.flush()
+
+    def row(self, values) -> None:
+        self._writer.writerow(values)
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+
+class MissionLogs:
+    """Opens the CSV logs in `out_dir`; `close()` is idempotent."""
+
+    def __init__(self, out_dir: Path):
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.out_dir = out_dir
+        self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS)
+        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS)
+        self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS)
+
+    def close(self) -> None:
+        for log in (self.track, self.packets, self.estimates):
+            log.close()
