@@ -1,0 +1,147 @@
+"""Where was the drone when it heard a frame? A filterpy Kalman filter over GPS fixes.
+
+GLOBAL_POSITION_INT carries position and velocity at 4-10 Hz with metre-level
+position noise and decimetre-level velocity noise (Doppler). Frames arrive at
+their own times, between fixes. The filter is a 3-D constant-velocity model in
+local ENU (state [e, n, u, ve, vn, vu]), white-noise acceleration process noise
+(filterpy `Q_discrete_white_noise`, spectral density `accel_noise_mps2^2`), and
+measures position and velocity directly (H = I6).
+
+`position_at(t)` propagates the filtered state of the latest fix at or before t
+(or the first fix, backwards, if t precedes it) to t with the CV model: a frame
+stamped between fixes is placed on the predicted track instead of at the stale
+last fix. `smoothed_position_at(t)` does the same from the RTS-smoothed states
+(filterpy `rts_smoother`) for re-placing frames before a re-fit.
+
+Bad fixes (non-finite values, time not increasing) are rejected and counted in
+`rejected[reason]`; they never raise.
+"""
+
+from __future__ import annotations
+
+import bisect
+
+import numpy as np
+from filterpy.common import Q_discrete_white_noise
+from filterpy.kalman import KalmanFilter
+
+
+def cv_transition(dt_s: float) -> np.ndarray:
+    """(6,6) constant-velocity transition over dt_s: p' = p + v dt, v' = v."""
+    F = np.eye(6)
+    F[0:3, 3:6] = np.eye(3) * dt_s
+    return F
+
+
+class NavFilter:
+    """Constant-velocity Kalman filter over GPS fixes, with history for RTS smoothing.
+
+    pos_sigma_m: GPS position noise (1-sigma, per axis, m); vel_sigma_mps: velocity
+    noise (m/s); accel_noise_mps2: process noise (m/s^2, white acceleration);
+    max_history: fixes kept for smoothing (older ones are dropped).
+    """
+
+    def __init__(self, pos_sigma_m: float = 2.5, vel_sigma_mps: float = 0.3, accel_noise_mps2: float = 3.0,
+                 max_history: int = 20000):
+        self.pos_sigma_m = pos_sigma_m
+        self.vel_sigma_mps = vel_sigma_mps
+        self.accel_noise_mps2 = accel_noise_mps2
+        self.max_history = max_history
+        self.kf = KalmanFilter(dim_x=6, dim_z=6)
+        self.kf.H = np.eye(6)
+        self.kf.R = np.diag([pos_sigma_m**2] * 3 + [vel_sigma_mps**2] * 3)
+        self.rejected: dict[str, int] = {}
+        self._t: list[float] = []  # fix times
+        self._xs: list[np.ndarray] = []  # filtered states (6,)
+        self._ps: list[np.ndarray] = []  # filtered covariances (6,6)
+        self._fs: list[np.ndarray] = []  # transition into each fix
+        self._qs: list[np.ndarray] = []  # process noise into each fix
+        self._smoothed: np.ndarray | None = None  # cache (k,6), invalidated by add_fix
+
+    def _reject(self, reason: str) -> bool:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        return False
+
+    def _q(self, dt_s: float) -> np.ndarray:
+        # Q for each axis on [p, v] (order_by_dim=False puts positions first, then velocities).
+        return Q_discrete_white_noise(dim=2, dt=dt_s, var=self.accel_noise_mps2**2, block_size=3, order_by_dim=False)
+
+    @property
+    def n_fixes(self) -> int:
+        return len(self._t)
+
+    @property
+    def last_fix_t_s(self) -> float | None:
+        return self._t[-1] if self._t else None
+
+    def add_fix(self, t_s: float, enu, vel_enu) -> bool:
+        """A GPS fix at t_s: enu (3,) m, vel_enu (3,) m/s. Returns False (and counts why) if rejected."""
+        z = np.concatenate([np.asarray(enu, float).ravel(), np.asarray(vel_enu, float).ravel()])
+        if z.shape != (6,) or not np.all(np.isfinite(z)) or not np.isfinite(t_s):
+            return self._reject("non_finite")
+        if self._t and t_s <= self._t[-1]:
+            return self._reject("time_not_increasing")
+        if not self._t:
+            self.kf.x = z.copy()
+            self.kf.P = self.kf.R.copy()
+            F, Q = np.eye(6), np.zeros((6, 6))
+        else:
+            dt = t_s - self._t[-1]
+            F, Q = cv_transition(dt), self._q(dt)
+            self.kf.predict(F=F, Q=Q)  # x = F x;  P = F P F^T + Q
+            self.kf.update(z)  # y = z - H x;  K = P H^T S^-1;  x = x + K y
+        self._t.append(float(t_s))
+        self._xs.append(self.kf.x.copy())
+        self._ps.append(self.kf.P.copy())
+        self._fs.append(F)
+        self._qs.append(Q)
+        if len(self._t) > self.max_history:
+            for lst in (self._t, self._xs, self._ps, self._fs, self._qs):
+                del lst[0]
+        self._smoothed = None
+        return True
+
+    def _propagate(self, states: list[np.ndarray] | np.ndarray, t_s: float) -> np.ndarray:
+        k = bisect.bisect_right(self._t, t_s) - 1  # latest fix at or before t
+        k = max(k, 0)
+        x = cv_transition(t_s - self._t[k]) @ states[k]
+        return x[:3]
+
+    def position_at(self, t_s: float) -> np.ndarray | None:
+        """Filtered ENU position (3,) m at t_s, or None before the first fix or for a non-finite t."""
+        if not self._t or not np.isfinite(t_s):
+            return None
+        return self._propagate(self._xs, float(t_s))
+
+    def velocity_at(self, t_s: float) -> np.ndarray | None:
+        """Filtered ENU velocity (3,) m/s at the latest fix at or before t_s."""
+        if not self._t or not np.isfinite(t_s):
+            return None
+        k = max(bisect.bisect_right(self._t, t_s) - 1, 0)
+        return self._xs[k][3:].copy()
+
+    def smooth(self) -> np.ndarray:
+        """RTS-smoothed states (k,6) over the kept history (filterpy rts_smoother)."""
+        if self._smoothed is None:
+            if len(self._t) < 2:
+                self._smoothed = np.array(self._xs).reshape(-1, 6)
+            else:
+                xs, _, _, _ = self.kf.rts_smoother(np.array(self._xs), np.array(self._ps), Fs=self._fs, Qs=self._qs)
+                self._smoothed = xs
+        return self._smoothed
+
+    def smoothed_position_at(self, t_s: float) -> np.ndarray | None:
+        """RTS-smoothed ENU position (3,) m at t_s (for re-placing frames before a re-fit)."""
+        if not self._t or not np.isfinite(t_s):
+            return None
+        xs, t = self.smooth(), float(t_s)
+        k = bisect.bisect_right(self._t, t) - 1
+        if k < 0 or k >= len(self._t) - 1:
+            return self._propagate(xs, t)
+        # Between two smoothed states: cubic Hermite on positions and velocities.
+        h = self._t[k + 1] - self._t[k]
+        s = (t - self._t[k]) / h
+        h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+        h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+        a, b = xs[k], xs[k + 1]
+        return h00 * a[:3] + h10 * h * a[3:] + h01 * b[:3] + h11 * h * b[3:]

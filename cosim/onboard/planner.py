@@ -1,0 +1,433 @@
+"""The paper's Algorithm 1 (and the appendix's multi-device variants) as a planner.
+
+Inputs are times (vehicle clock), the vehicle's filtered position and measurements
+already placed where the drone was; outputs are `Decision`s (circle here / done)
+and per-device `Estimate`s. No MAVLink, no simulation, no wall clock.
+
+Flow:
+1. `scan_waypoints()` - the initial zig-zag (scan.py), flown as an AUTO mission.
+   The scan is over when the last waypoint is reached (within waypoint_accept_m)
+   or the mission loop calls `notify_scan_done()`.
+2. Then, every time a new measurement arrives once the previous loiter point has
+   been reached (within loiter_radius_m + reach_margin_m of its centre), decide():
+   sample n* = 350 random candidates (+ a few near the current estimate), take the
+   GP posterior (Eqs. GPmean, GPvariance), go to the EI argmax (Eq. EI_gauss).
+   Measurements heard in transit are added to the GP but trigger nothing.
+3. The estimate is the argmax of the posterior mean over the candidates and the
+   observed points; a device is located when its last k_stable estimates stay
+   within delta_m (stop_rule.py). A search budget ends everything.
+
+Additions beyond the paper, each named by a parameter:
+- wait_timeout_s: if no frame arrives for that long after reaching a loiter point,
+  decide again without new data, away from the silent point (the paper waits).
+- no data at all after the scan: fly to the candidate farthest from the track so far.
+- n_local_candidates: extra candidates near the current estimate sharpen the
+  argmax beyond the ~50 m spacing of 350 random points (set 0 for the paper's).
+- min_measurements_to_stop: a device is not declared located on fewer points.
+
+Several devices: one GP per MAC (always). multi="single": one target (the first
+allowed MAC, else the MAC heard most often when the search starts). "sequential":
+locate targets one after the other, the scan done once, data from all devices kept
+(appendix). "max": EI on the max-aggregated posterior over F, the devices not yet
+located (appendix); the GPs are each centred on their own data, so the aggregation
+compares RSSI relative to each device's own level, and mu+ is the largest centred
+posterior mean at any device's observed points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from cosim.errors import UserError
+from cosim.onboard import acquisition as acq
+from cosim.onboard.area import Area
+from cosim.onboard.gp import FitBounds, GaussianProcess, Hyper, fit_hyperparameters
+from cosim.onboard.scan import scan_waypoints as _scan_waypoints
+from cosim.onboard.stop_rule import is_stable
+
+__all__ = ["Area", "PlannerParams", "Decision", "Estimate", "Planner"]
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Planner configuration; the defaults are the paper's where it gives them.
+
+    lengthscale: the kernel l; in the paper's units (area's longer side = 1) when
+    lengthscale_scaled, else metres. sigma_noise, sigma_f: dB. prior_mean_dbm:
+    None = centre on the running mean of each device's data (gp.py).
+    """
+
+    n_init: int = 2
+    n_candidates: int = 350
+    lengthscale: float = 0.2
+    lengthscale_scaled: bool = True
+    sigma_noise: float = 4.47
+    sigma_f: float = 3.32
+    prior_mean_dbm: float | None = None
+    delta_m: float = 25.0
+    k_stable: int = 4
+    min_measurements_to_stop: int = 10
+    loiter_radius_m: float = 60.0
+    reach_margin_m: float = 20.0
+    waypoint_accept_m: float = 80.0
+    budget_s: float = 1800.0
+    multi: Literal["single", "sequential", "max"] = "single"
+    macs: tuple[str, ...] | None = None
+    fit_hyperparams: bool = False
+    fit_min_n: int = 30
+    fit_every: int = 10
+    n_local_candidates: int = 64
+    local_radius_m: float = 100.0
+    wait_timeout_s: float = 90.0
+    outside_margin_m: float = 200.0
+
+    def __post_init__(self):
+        def bad(key, why):
+            raise UserError(f"planner.{key} {why}, got {getattr(self, key)!r}")
+
+        for key in ("lengthscale", "sigma_noise", "sigma_f", "delta_m", "loiter_radius_m", "budget_s",
+                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
+                bad(key, "must be a finite number > 0")
+        for key in ("reach_margin_m", "outside_margin_m"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+                bad(key, "must be a finite number >= 0")
+        for key, lo in (("n_init", 0), ("n_candidates", 1), ("k_stable", 1), ("min_measurements_to_stop", 1),
+                        ("fit_min_n", 3), ("fit_every", 1), ("n_local_candidates", 0)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                bad(key, f"must be an integer >= {lo}")
+        if self.multi not in ("single", "sequential", "max"):
+            bad("multi", "must be one of 'single', 'sequential', 'max'")
+        if self.prior_mean_dbm is not None and not np.isfinite(self.prior_mean_dbm):
+            bad("prior_mean_dbm", "must be a finite dBm level or null")
+        if self.macs is not None:
+            if isinstance(self.macs, str) or len(self.macs) == 0 or not all(isinstance(m, str) for m in self.macs):
+                bad("macs", "must be a non-empty list of MAC strings or null")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """kind "circle": fly to center_en (east, north m) and circle at radius_m.
+    kind "done": stop searching; reason "converged" | "budget".
+    reason for "circle": "ei" | "explore" (no data yet) | "timeout" (silent loiter point)."""
+
+    kind: Literal["circle", "done"]
+    t_s: float
+    center_en: tuple[float, float] | None = None
+    radius_m: float | None = None
+    reason: str = ""
+    mac: str | None = None  # the device the decision serves ("single"/"sequential")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Where a device is believed to be, at t_s (s): east_m, north_m; from n_measurements."""
+
+    t_s: float
+    east_m: float
+    north_m: float
+    n_measurements: int
+    converged: bool
+    peak_rssi_dbm: float = float("nan")  # posterior mean at the estimate
+
+
+@dataclass
+class _Device:
+    gp: GaussianProcess
+    history: list[tuple[float, float]] = field(default_factory=list)  # estimates for the stop rule
+    n_at_last_estimate: int = 0
+    n_at_last_fit: int = 0
+    located: bool = False
+    last_meas_t_s: float = -np.inf
+
+
+class Planner:
+    """GP-EI locator (Algorithm 1). See the module docstring."""
+
+    def __init__(self, area: Area, params: PlannerParams, rng: np.random.Generator):
+        if not isinstance(area, Area):
+            raise UserError(f"planner area must be an Area(width_m, height_m), got {area!r}")
+        self.area = area
+        self.params = params
+        self.rng = rng
+        l_m = params.lengthscale * area.side_m if params.lengthscale_scaled else params.lengthscale
+        self.hyper = Hyper(float(l_m), float(params.sigma_noise), float(params.sigma_f))
+        self.estimates: dict[str, Estimate] = {}
+        self.rejected: dict[str, int] = {}
+        self.decisions: list[Decision] = []
+        self._devices: dict[str, _Device] = {}
+        self._waypoints = _scan_waypoints(area, params.n_init)
+        self._wp_index = 0
+        self._phase = "scan"
+        self._t0: float | None = None
+        self._t_pos = -np.inf
+        self._t_meas = -np.inf
+        self._t_decide = -np.inf
+        self._pos: tuple[float, float] | None = None
+        self._track: list[tuple[float, float]] = []  # positions every ~25 m, for the no-data fallback
+        self._center: tuple[float, float] | None = None
+        self._t_reached: float | None = None
+        self._fresh: set[str] = set()  # MACs heard since the current point was reached
+        self._target: str | None = None  # "single"/"sequential"
+        self._done: Decision | None = None
+
+    # ------------------------------------------------------------ inputs
+    def _reject(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def _start_clock(self, t_s: float) -> None:
+        if self._t0 is None:
+            self._t0 = t_s
+
+    def scan_waypoints(self) -> list[tuple[float, float]]:
+        """The initial scan, (east_m, north_m) NW corner first; issue it as an AUTO mission."""
+        return list(self._waypoints)
+
+    @property
+    def phase(self) -> str:
+        """"scan" | "search" | "done"."""
+        return self._phase
+
+    def notify_scan_done(self, t_s: float) -> None:
+        """The autopilot reports the scan mission complete (alternative to waypoint tracking)."""
+        if self._phase == "scan":
+            self._phase = "search"
+
+    def on_position(self, t_s: float, east_m: float, north_m: float) -> None:
+        """The vehicle's filtered position at t_s (s), ENU m. Frequent."""
+        if not (np.isfinite(t_s) and np.isfinite(east_m) and np.isfinite(north_m)):
+            return self._reject("position_non_finite")
+        if t_s < self._t_pos:
+            return self._reject("position_time_backwards")
+        if not self.area.contains(east_m, north_m, self.params.outside_margin_m):
+            return self._reject("position_outside_area")
+        self._start_clock(t_s)
+        self._t_pos = t_s
+        self._pos = (float(east_m), float(north_m))
+        if not self._track or np.hypot(east_m - self._track[-1][0], north_m - self._track[-1][1]) >= 25.0:
+            self._track.append(self._pos)
+        if self._phase == "scan" and self._wp_index < len(self._waypoints):
+            wp = self._waypoints[self._wp_index]
+            if np.hypot(east_m - wp[0], north_m - wp[1]) <= self.params.waypoint_accept_m:
+                self._wp_index += 1
+                if self._wp_index == len(self._waypoints):
+                    self._phase = "search"
+        if self._center is not None and self._t_reached is None:
+            d = np.hypot(east_m - self._center[0], north_m - self._center[1])
+            if d <= self.params.loiter_radius_m + self.params.reach_margin_m:
+                self._t_reached = t_s
+
+    def on_measurement(self, t_s: float, mac: str, rssi_dbm: float, east_m: float, north_m: float) -> None:
+        """A frame from `mac` with rssi_dbm, heard at t_s where the drone was (east_m, north_m)."""
+        if not isinstance(mac, str) or not mac:
+            return self._reject("mac_invalid")
+        try:
+            vals = np.array([t_s, rssi_dbm, east_m, north_m], dtype=float)
+        except (TypeError, ValueError):
+            return self._reject("measurement_not_numeric")
+        if not np.isfinite(vals[0]):
+            return self._reject("measurement_time_non_finite")
+        if not np.isfinite(vals[1]):
+            return self._reject("rssi_non_finite")
+        if not np.all(np.isfinite(vals[2:])):
+            return self._reject("measurement_position_non_finite")
+        if t_s < self._t_meas:
+            return self._reject("measurement_time_backwards")
+        if not self.area.contains(east_m, north_m, self.params.outside_margin_m):
+            return self._reject("measurement_outside_area")
+        if self.params.macs is not None and mac not in self.params.macs:
+            return self._reject("mac_not_in_list")
+        self._start_clock(float(t_s))
+        self._t_meas = float(t_s)
+        dev = self._devices.get(mac)
+        if dev is None:
+            dev = self._devices[mac] = _Device(GaussianProcess(self.hyper, self.params.prior_mean_dbm))
+        dev.gp.add((float(east_m), float(north_m)), float(rssi_dbm))
+        dev.last_meas_t_s = float(t_s)
+        if self._t_reached is not None and t_s >= self._t_reached:
+            self._fresh.add(mac)
+
+    # ------------------------------------------------------------ decisions
+    def _open(self) -> list[str]:
+        """F: devices with data not yet located (allow-list order, else most data first)."""
+        macs = [m for m, d in self._devices.items() if not d.located and d.gp.n > 0]
+        if self.params.macs is not None:
+            order = {m: i for i, m in enumerate(self.params.macs)}
+            return sorted(macs, key=lambda m: order[m])
+        return sorted(macs, key=lambda m: -self._devices[m].gp.n)
+
+    def _active(self) -> list[str]:
+        """The devices the next decision serves."""
+        if self.params.multi == "max":
+            return self._open()
+        if self._target is not None and self._devices[self._target].located:
+            if self.params.multi == "single":
+                return []
+            self._target = None
+        if self._target is None:
+            f = self._open()
+            self._target = f[0] if f else None
+        return [self._target] if self._target is not None else []
+
+    def _finish(self, t_s: float, reason: str) -> Decision:
+        self._phase = "done"
+        self._done = Decision("done", t_s, reason=reason)
+        self.decisions.append(self._done)
+        return self._done
+
+    def _all_located(self) -> bool:
+        if self.params.multi == "single":
+            return self._target is not None and self._devices[self._target].located
+        if self.params.macs is not None:
+            return all(m in self._devices and self._devices[m].located for m in self.params.macs)
+        return bool(self._devices) and all(d.located for d in self._devices.values())
+
+    def decide(self, t_s: float) -> Decision | None:
+        """None = keep going; else a circle or done Decision (done repeats once reached)."""
+        if not np.isfinite(t_s):
+            self._reject("decide_time_non_finite")
+            return None
+        if t_s < self._t_decide:
+            self._reject("decide_time_backwards")
+            return None
+        self._t_decide = t_s
+        if self._done is not None:
+            return self._done
+        self._start_clock(t_s)
+        if t_s - self._t0 >= self.params.budget_s:
+            return self._finish(t_s, "budget")
+        if self._phase == "scan":
+            return None
+        timeout = False
+        if self._center is not None:
+            if self._t_reached is None:
+                return None
+            if not (self._fresh & set(self._active())):
+                if t_s - self._t_reached < self.params.wait_timeout_s:
+                    return None
+                timeout = True
+        return self._decide_now(t_s, timeout)
+
+    def _candidates(self, active: list[str]) -> np.ndarray:
+        a, p = self.area, self.params
+        parts = [acq.uniform_candidates(self.rng, a.width_m, a.height_m, p.n_candidates)]
+        if p.n_local_candidates:
+            for mac in active:
+                est = self.estimates.get(mac)
+                if est is not None:
+                    parts.append(acq.local_candidates(self.rng, (est.east_m, est.north_m), p.local_radius_m,
+                                                      p.n_local_candidates, a.width_m, a.height_m))
+        return np.vstack(parts)
+
+    def _maybe_refit(self, dev: _Device) -> None:
+        p = self.params
+        n = dev.gp.n
+        if not p.fit_hyperparams or n < p.fit_min_n or n - dev.n_at_last_fit < p.fit_every:
+            return
+        side = self.area.side_m
+        bounds = FitBounds(lengthscale_m=(0.02 * side, 2.0 * side), sigma_noise=(0.5, 20.0), sigma_f=(0.5, 30.0))
+        yc = dev.gp.y - dev.gp.centre_dbm
+        hyper, _ = fit_hyperparameters(dev.gp.x, yc, self.rng, bounds, n_starts=2, start=dev.gp.hyper)
+        dev.gp.set_hyper(hyper)
+        dev.n_at_last_fit = n
+
+    def _update_estimate(self, mac: str, t_s: float, cands: np.ndarray, mean: np.ndarray) -> None:
+        """Estimate = argmax of the posterior mean over candidates and observed points."""
+        dev = self._devices[mac]
+        m_data = dev.gp.mean_at_data()
+        if m_data.size and m_data.max() > mean.max():
+            i = int(np.argmax(m_data))
+            e, n, peak = dev.gp.x[i, 0], dev.gp.x[i, 1], m_data[i]
+        else:
+            i = int(np.argmax(mean))
+            e, n, peak = cands[i, 0], cands[i, 1], mean[i]
+        new_data = dev.gp.n > dev.n_at_last_estimate
+        if new_data:  # only estimates from new data count towards the stop rule
+            dev.history.append((float(e), float(n)))
+            dev.n_at_last_estimate = dev.gp.n
+        p = self.params
+        if (not dev.located and dev.gp.n >= p.min_measurements_to_stop
+                and is_stable(np.array(dev.history), p.k_stable, p.delta_m)):
+            dev.located = True
+        if new_data or mac not in self.estimates or dev.located != self.estimates[mac].converged:
+            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, dev.located, float(peak))
+
+    def _circle(self, t_s: float, center, reason: str, mac: str | None) -> Decision:
+        c = (float(center[0]), float(center[1]))
+        self._center, self._t_reached = c, None
+        if self._pos is not None and np.hypot(self._pos[0] - c[0], self._pos[1] - c[1]) <= (
+                self.params.loiter_radius_m + self.params.reach_margin_m):
+            self._t_reached = t_s
+        self._fresh = set()
+        d = Decision("circle", float(t_s), c, float(self.params.loiter_radius_m), reason, mac)
+        self.decisions.append(d)
+        return d
+
+    def _decide_now(self, t_s: float, timeout: bool) -> Decision:
+        active = self._active()
+        if not active:
+            if self._all_located():
+                return self._finish(t_s, "converged")
+            return self._explore(t_s)
+        cands = self._candidates(active)
+        posts = {}
+        for mac in active:
+            dev = self._devices[mac]
+            self._maybe_refit(dev)
+            mean, var = dev.gp.posterior(cands)
+            posts[mac] = (mean, var)
+            self._update_estimate(mac, t_s, cands, mean)
+        if self._all_located():
+            return self._finish(t_s, "converged")
+        # Drop devices just located; "single"/"sequential" moves to the next target.
+        still = [m for m in active if not self._devices[m].located]
+        if not still:
+            return self._decide_now(t_s, False) if self._open() else self._explore(t_s)
+        means, stds, best = [], [], -np.inf
+        for mac in still:
+            dev, (mean, var) = self._devices[mac], posts[mac]
+            c = dev.gp.centre_dbm
+            means.append(mean - c)
+            stds.append(np.sqrt(var))
+            best = max(best, float(dev.gp.mean_at_data().max()) - c)  # mu+ over observed points
+        mu, sd = (means[0], stds[0]) if len(still) == 1 else acq.aggregate_max(means, stds)
+        ei = acq.expected_improvement(mu, sd, best)
+        if timeout and self._center is not None:
+            # Silence at this point is information the GP cannot take: look elsewhere.
+            far = np.hypot(cands[:, 0] - self._center[0], cands[:, 1] - self._center[1]) > 2 * self.params.loiter_radius_m
+            ei = np.where(far, ei, -1.0)
+        i = int(np.argmax(ei))
+        mac = still[0] if self.params.multi != "max" else None
+        return self._circle(t_s, cands[i], "timeout" if timeout else "ei", mac)
+
+    def _explore(self, t_s: float) -> Decision:
+        """No usable data: go to the candidate farthest from everywhere flown so far."""
+        cands = acq.uniform_candidates(self.rng, self.area.width_m, self.area.height_m, self.params.n_candidates)
+        if self._track:
+            tr = np.asarray(self._track)
+            d2 = ((cands[:, None, :] - tr[None, :, :]) ** 2).sum(-1).min(axis=1)
+            i = int(np.argmax(d2))
+        else:
+            i = 0
+        return self._circle(t_s, cands[i], "explore", None)
+
+    # ------------------------------------------------------------ outputs
+    def posterior_maps(self, mac: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior mean (m,) dBm and std (m,) dB of device `mac` at grid (m,2) east, north m."""
+        if mac not in self._devices:
+            raise UserError(f"no measurements from device {mac!r}; known: {sorted(self._devices)}")
+        mean, var = self._devices[mac].gp.posterior(np.asarray(grid, float).reshape(-1, 2))
+        return mean, np.sqrt(var)
+
+    def device_macs(self) -> list[str]:
+        """MACs with at least one accepted measurement."""
+        return list(self._devices)
+
+    def n_measurements(self, mac: str) -> int:
+        return self._devices[mac].gp.n if mac in self._devices else 0
