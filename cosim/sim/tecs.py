@@ -1,0 +1,179 @@
+"""Total-energy control of airspeed and height (TECS): throttle and pitch demands.
+
+Lambregts, "Vertical flight path and speed control autopilot design using total
+energy principles" (AIAA 1983), in the structure ArduPilot's AP_TECS uses
+(written from the published description, not copied). Per unit mass:
+
+    SPE = g h,   SKE = V^2 / 2                       specific potential / kinetic energy, J/kg
+    STE = SPE + SKE                                  total: what the throttle changes
+    SEB = w_p SPE - w_k SKE                          balance: what the pitch trades
+
+Throttle closes the total-energy (rate) error, pitch the energy-balance error,
+both with the time constant TECS_TIME_CONST:
+
+    thr   = thr_trim + STEdot_dem / (STEdot_max - STEdot_min) * (thr_max - thr_min)
+            + K_thr (STE_err + TECS_THR_DAMP * STEdot_err) + I_thr
+            K_thr = (thr_max - thr_min) / (tau (STEdot_max - STEdot_min))
+    pitch = (SEB_err + tau SEBdot_dem + TECS_PTCH_DAMP SEBdot_err + I_seb) / (g V tau)
+
+(since SEBdot ~ g V gamma, the last line is a flight-path-angle demand). The
+integrators absorb the trim throttle and the trim angle of attack; they start
+bumpless from the first measured pitch and the trim throttle.
+
+Speed weighting (TECS_SPDWEIGHT) w in [0, 2]: w_k = min(w, 1), w_p = min(2 - w, 1);
+when too slow at full throttle the controller goes to w = 2 (pitch looks after
+speed only: never trade airspeed for height near the stall).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+GRAVITY_MPS2 = 9.80665
+
+
+@dataclass(frozen=True, slots=True)
+class TecsGains:
+    """TECS tuning (ArduPlane TECS_* parameters, SI units)."""
+
+    time_const_s: float = 5.0        # TECS_TIME_CONST
+    thr_damp: float = 0.5            # TECS_THR_DAMP, s
+    ptch_damp: float = 0.3           # TECS_PTCH_DAMP, s
+    integ_gain: float = 0.2          # TECS_INTEG_GAIN, 1/s
+    climb_max_mps: float = 4.0       # TECS_CLMB_MAX: climb rate at full throttle and trim speed
+    sink_min_mps: float = 1.5        # TECS_SINK_MIN: sink rate at idle and trim speed
+    sink_max_mps: float = 4.0        # TECS_SINK_MAX: largest sink rate demanded
+    spd_weight: float = 1.0          # TECS_SPDWEIGHT
+    rll2thr: float = 10.0            # TECS_RLL2THR: extra STEdot (W/kg) per unit (1/cos^2 phi - 1)
+    pitch_max_rad: float = math.radians(20.0)   # LIM_PITCH_MAX
+    pitch_min_rad: float = math.radians(-15.0)  # LIM_PITCH_MIN
+    pitch_rate_max_radps: float = math.radians(15.0)
+    thr_min: float = 0.0             # THR_MIN / 100
+    thr_max: float = 1.0             # THR_MAX / 100
+    thr_trim: float = 0.45           # TRIM_THROTTLE / 100
+    speed_filter_omega_radps: float = 2.0  # complementary speed filter crossover
+
+
+def speed_weights(spd_weight: float, underspeed: bool) -> tuple[float, float]:
+    """(w_potential, w_kinetic) for the energy balance; underspeed forces speed priority."""
+    w = 2.0 if underspeed else max(0.0, min(2.0, spd_weight))
+    return min(2.0 - w, 1.0), min(w, 1.0)
+
+
+class Tecs:
+    """Stateful TECS: call `update` at the autopilot rate; read `throttle`, `pitch_dem_rad`."""
+
+    def __init__(self, gains: TecsGains):
+        self.gains = gains
+        self.throttle = gains.thr_trim
+        self.pitch_dem_rad = 0.0
+        self.underspeed = False
+        self._initialised = False
+        self._tas_mps = 0.0          # filtered true airspeed
+        self._tas_rate_mps2 = 0.0
+        self._tas_integ = 0.0        # complementary-filter integrator
+        self._integ_thr = 0.0        # throttle integrator (fraction)
+        self._integ_seb = 0.0        # pitch integrator, J/kg
+
+    @property
+    def airspeed_est_mps(self) -> float:
+        return self._tas_mps
+
+    def reset(self) -> None:
+        """Forget the state: the next update starts bumpless again."""
+        self._initialised = False
+
+    def _initialise(self, up_m: float, airspeed_mps: float, pitch_rad: float) -> None:
+        g = self.gains
+        self._tas_mps = airspeed_mps
+        self._tas_rate_mps2 = 0.0
+        self._tas_integ = 0.0
+        self._integ_thr = 0.0
+        # Bumpless: the first pitch demand equals the measured pitch.
+        self._integ_seb = pitch_rad * GRAVITY_MPS2 * max(airspeed_mps, 1.0) * g.time_const_s
+        self.pitch_dem_rad = pitch_rad
+        self.throttle = g.thr_trim
+        self._initialised = True
+
+    def update(
+        self, dt_s: float, up_m: float, climb_rate_mps: float, airspeed_mps: float,
+        accel_x_mps2: float, pitch_rad: float, roll_rad: float,
+        up_dem_m: float, airspeed_dem_mps: float, airspeed_min_mps: float, airspeed_max_mps: float,
+    ) -> None:
+        """One TECS step.
+
+        accel_x_mps2: specific force along body x (accelerometer, m/s^2); the
+        longitudinal acceleration is f_x - g sin(theta). Demands: height up_dem_m
+        (m above ground), airspeed_dem_mps (true, m/s), clamped into
+        [airspeed_min_mps, airspeed_max_mps] (the caller raises the minimum in turns).
+        """
+        g = self.gains
+        if not self._initialised:
+            self._initialise(up_m, airspeed_mps, pitch_rad)
+        tau = g.time_const_s
+
+        # --- speed: second-order complementary filter of airspeed and accelerometer ---
+        w = g.speed_filter_omega_radps
+        vdot_meas = accel_x_mps2 - GRAVITY_MPS2 * math.sin(pitch_rad)
+        err = airspeed_mps - self._tas_mps
+        self._tas_integ += err * w * w * dt_s
+        self._tas_rate_mps2 = vdot_meas + err * w * math.sqrt(2.0) + self._tas_integ
+        self._tas_mps += self._tas_rate_mps2 * dt_s
+        v = max(self._tas_mps, 3.0)
+
+        # --- demands ---
+        v_dem = min(max(airspeed_dem_mps, airspeed_min_mps), airspeed_max_mps)
+        ste_dot_max = g.climb_max_mps * GRAVITY_MPS2
+        ste_dot_min = -g.sink_min_mps * GRAVITY_MPS2
+        # Largest speed rate the energy budget allows, shared half and half with height.
+        vdot_lim = 0.5 * ste_dot_max / v
+        vdot_dem = max(-vdot_lim, min(vdot_lim, (v_dem - self._tas_mps) / tau))
+        h_err = max(-g.sink_max_mps * tau, min(g.climb_max_mps * tau, up_dem_m - up_m))
+        hdot_dem = max(-g.sink_max_mps, min(g.climb_max_mps, h_err / tau))
+
+        spe_err = GRAVITY_MPS2 * h_err
+        ske_err = 0.5 * (v_dem * v_dem - self._tas_mps * self._tas_mps)
+        ske_err = max(-vdot_lim * v * tau, min(vdot_lim * v * tau, ske_err))
+        spe_dot_dem = GRAVITY_MPS2 * hdot_dem
+        ske_dot_dem = v * vdot_dem
+        spe_dot = GRAVITY_MPS2 * climb_rate_mps
+        ske_dot = v * self._tas_rate_mps2
+
+        # Underspeed: slower than the minimum with the throttle already at the stop.
+        self.underspeed = self._tas_mps < 0.9 * airspeed_min_mps and self.throttle >= 0.95 * g.thr_max
+        if self._tas_mps > airspeed_min_mps:
+            self.underspeed = False
+
+        # --- throttle: total energy ---
+        cos_phi = math.cos(roll_rad)
+        turn_extra = g.rll2thr * (1.0 / max(cos_phi * cos_phi, 0.1) - 1.0)
+        ste_dot_dem = max(ste_dot_min, min(ste_dot_max, spe_dot_dem + ske_dot_dem)) + turn_extra
+        ste_err = spe_err + ske_err
+        ste_dot_err = ste_dot_dem - (spe_dot + ske_dot)
+        thr_span = g.thr_max - g.thr_min
+        k_thr = thr_span / (tau * (ste_dot_max - ste_dot_min))
+        thr_ff = g.thr_trim + ste_dot_dem / (ste_dot_max - ste_dot_min) * thr_span
+        thr_p = k_thr * (ste_err + g.thr_damp * ste_dot_err)
+        integ = self._integ_thr + ste_err * g.integ_gain * dt_s * k_thr
+        thr_unc = thr_ff + thr_p + integ
+        # Anti-windup: integrate only while the output is not pushed further into a stop.
+        if (thr_unc < g.thr_max or ste_err < 0.0) and (thr_unc > g.thr_min or ste_err > 0.0):
+            self._integ_thr = max(-thr_span, min(thr_span, integ))
+        self.throttle = max(g.thr_min, min(g.thr_max, thr_ff + thr_p + self._integ_thr))
+
+        # --- pitch: energy balance ---
+        w_p, w_k = speed_weights(g.spd_weight, self.underspeed)
+        seb_err = w_p * spe_err - w_k * ske_err
+        seb_dot_dem = w_p * spe_dot_dem - w_k * ske_dot_dem
+        seb_dot_err = seb_dot_dem - (w_p * spe_dot - w_k * ske_dot)
+        gain_inv = v * tau * GRAVITY_MPS2
+        temp = seb_err + seb_dot_dem * tau + seb_dot_err * g.ptch_damp
+        integ = self._integ_seb + seb_err * g.integ_gain * dt_s
+        pitch_unc = (temp + integ) / gain_inv
+        if (pitch_unc < g.pitch_max_rad or seb_err < 0.0) and (pitch_unc > g.pitch_min_rad or seb_err > 0.0):
+            self._integ_seb = integ
+        pitch = (temp + self._integ_seb) / gain_inv
+        pitch = max(g.pitch_min_rad, min(g.pitch_max_rad, pitch))
+        step = g.pitch_rate_max_radps * dt_s
+        self.pitch_dem_rad = max(self.pitch_dem_rad - step, min(self.pitch_dem_rad + step, pitch))
