@@ -1,0 +1,534 @@
+"""The JSBSim eBee airframe: load, trim, step at 120 Hz, state in SI units.
+
+`Airframe` owns one `jsbsim.FGFDMExec` running the model in `aircraft/ebee/`.
+JSBSim speaks feet, pounds and Rankine; everything here is converted at this
+boundary so the rest of cosim sees metres, newtons, kelvin and radians.
+
+Design points (see docs/interfaces.md for the contract):
+- Speed: `step()` only calls `fdm.run()` n times; controls are written only
+  when they change; the state is read only when `state` is asked for, through
+  cached property nodes (about 0.05 us per read against 0.4 us for
+  `get_property_value`, measured in tools/bench_airframe.py).
+- Every property the wrapper writes is checked to exist right after the model
+  loads, because JSBSim silently creates a misspelled property on write.
+- Trim is our own (JSBSim's trim fails on this small model, "Trim Failed"):
+  scipy solves alpha, elevator and throttle so that udot = wdot = qdot = 0 in
+  level flight, with the propeller spun up to its steady speed; results are
+  cached per (airspeed, altitude), so reset() is cheap after the first call.
+- Motor power: JSBSim's brushless motor applies maxvolts * throttle to the
+  windings; an ESC applies duty * supply voltage, so the wrapper writes
+  throttle * supply / maxvolts (the battery's sag slows the propeller).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import jsbsim
+import numpy as np
+from scipy.optimize import least_squares
+
+from cosim.errors import UserError
+from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
+from cosim.sim.atmosphere import GustProfile, turbulence_settings, wind_ned_mps
+
+FT_M = 0.3048  # m per ft
+LBF_N = 4.4482216152605  # N per lbf
+SLUG_KG = 14.593902937  # kg per slug
+PSF_PA = 47.880258888889  # Pa per lbf/ft^2
+SLUGFT3_KGM3 = 515.378818  # kg/m^3 per slug/ft^3
+MPS_KTS = 1.0 / 0.514444444  # kt per m/s
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_AIRCRAFT_DIR = REPO_ROOT / "aircraft"
+
+MAX_WIND_MPS = 25.0  # stress limit; the eBee's operational limit is 12 m/s
+MOTOR_MAX_VOLTS = 12.6  # <maxvolts> of aircraft/ebee/Engines/ebee_motor.xml (full 3S pack)
+ELEVON_MAX_RAD = 0.349  # fcs/elevon-max-rad in Systems/ebee_elevons.xml
+
+
+@dataclass(frozen=True, slots=True)
+class Controls:
+    """What the autopilot (or a HIL bridge) commands; normalised, dimensionless.
+
+    roll: -1..1, + rolls right (right elevon trailing edge up, left down).
+    pitch: -1..1, + pitches nose up (both elevons trailing edge up).
+    throttle: 0..1, ESC duty (the motor sees duty * supply voltage).
+    """
+
+    roll: float
+    pitch: float
+    throttle: float
+
+    @classmethod
+    def from_elevons(cls, left: float, right: float, throttle: float) -> "Controls":
+        """Elevon deflections (-1..1 each, + = trailing edge up) -> roll/pitch.
+
+        pitch = (left + right) / 2 (symmetric part), roll = (right - left) / 2.
+        """
+        return cls(roll=0.5 * (right - left), pitch=0.5 * (left + right), throttle=throttle)
+
+    def elevons(self) -> tuple[float, float]:
+        """(left, right) elevon commands, -1..1, + = trailing edge up (before saturation)."""
+        return self.pitch - self.roll, self.pitch + self.roll
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeState:
+    """The aircraft's state at time t_s, SI units, local frame ENU (see geo.py).
+
+    Motor fields: motor_voltage_v is the supply voltage at the ESC input and
+    motor_current_a the DC current the ESC + motor draw from it (what a power
+    module measures, what the battery delivers: P = V * I). The winding's own
+    voltage (duty * supply) and current are winding_voltage_v / winding_current_a.
+    """
+
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float  # above the WGS-84 ellipsoid
+    east_m: float
+    north_m: float
+    up_m: float  # height above the (flat) ground
+    vel_ned_mps: tuple[float, float, float]
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # 0 = north, + clockwise, [0, 2 pi)
+    p_radps: float
+    q_radps: float
+    r_radps: float
+    accel_body_mps2: tuple[float, float, float]  # specific force, body FRD
+    airspeed_mps: float  # true airspeed
+    groundspeed_mps: float
+    climb_rate_mps: float
+    alpha_rad: float
+    beta_rad: float
+    wind_ned_mps: tuple[float, float, float]  # mean + turbulence + gust
+    motor_current_a: float
+    motor_voltage_v: float
+    motor_rpm: float
+    pressure_pa: float
+    temperature_k: float
+    air_density_kgpm3: float
+    winding_current_a: float = 0.0
+    winding_voltage_v: float = 0.0
+    thrust_n: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class TrimPoint:
+    """Steady level flight: alpha (rad), Controls.pitch/roll and ESC duty at full supply.
+
+    roll is the small elevon difference that holds the propeller's reaction torque.
+    """
+
+    airspeed_mps: float
+    alt_m: float
+    alpha_rad: float
+    pitch: float
+    roll: float
+    throttle_at_max_volts: float  # duty with supply = MOTOR_MAX_VOLTS
+    residual: float  # max |udot, wdot (m/s^2), qdot (rad/s^2)| at the solution
+
+
+# Properties the wrapper writes: each is checked to exist after load.
+_WRITTEN = (
+    "fcs/aileron-cmd-norm",
+    "fcs/elevator-cmd-norm",
+    "fcs/throttle-cmd-norm",
+    "ic/lat-geod-deg",
+    "ic/long-gc-deg",
+    "ic/h-sl-ft",
+    "ic/terrain-elevation-ft",
+    "ic/vt-fps",
+    "ic/alpha-rad",
+    "ic/beta-rad",
+    "ic/gamma-rad",
+    "ic/phi-rad",
+    "ic/psi-true-rad",
+    "ic/p-rad_sec",
+    "ic/q-rad_sec",
+    "ic/r-rad_sec",
+    "atmosphere/wind-north-fps",
+    "atmosphere/wind-east-fps",
+    "atmosphere/wind-down-fps",
+    "atmosphere/gust-north-fps",
+    "atmosphere/gust-east-fps",
+    "atmosphere/gust-down-fps",
+    "atmosphere/turb-type",
+    "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps",
+    "atmosphere/turbulence/milspec/severity",
+    "atmosphere/randomseed",
+)
+
+# Properties the state reads (a KeyError at load if one is missing).
+_READ = (
+    "position/lat-geod-deg",
+    "position/long-gc-deg",
+    "position/h-sl-ft",
+    "position/ecef-x-ft",
+    "position/ecef-y-ft",
+    "position/ecef-z-ft",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "forces/fbx-total-lbs",
+    "forces/fby-total-lbs",
+    "forces/fbz-total-lbs",
+    "velocities/vt-fps",
+    "velocities/vg-fps",
+    "aero/alpha-rad",
+    "aero/beta-rad",
+    "atmosphere/total-wind-north-fps",
+    "atmosphere/total-wind-east-fps",
+    "atmosphere/total-wind-down-fps",
+    "propulsion/engine/current-amperes",
+    "propulsion/engine/propeller-rpm",
+    "propulsion/engine/thrust-lbs",
+    "fcs/throttle-pos-norm",
+    "atmosphere/P-psf",
+    "atmosphere/T-R",
+    "atmosphere/rho-slugs_ft3",
+    "inertia/mass-slugs",
+    "accelerations/udot-ft_sec2",
+    "accelerations/wdot-ft_sec2",
+    "accelerations/qdot-rad_sec2",
+    "accelerations/pdot-rad_sec2",
+)
+
+# Trim cache shared by all Airframe instances of one model file:
+# (model xml path, airspeed mm/s, altitude dm) -> TrimPoint.
+_TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
+
+
+def _check_positive_finite(name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v <= 0.0:
+        raise UserError(f"{name} must be a positive finite number, got {value!r}")
+    return v
+
+
+class Airframe:
+    """JSBSim eBee stepped at RATE_HZ; see module docstring and docs/interfaces.md."""
+
+    RATE_HZ = 120
+    DT_S = 1.0 / RATE_HZ
+    WARMUP_SEGMENTS = 10  # propeller/servo spin-up at reset: 10 x 0.1 s, kinematics re-imposed between
+    WARMUP_STEPS = 12
+
+    def __init__(self, origin: GeoOrigin, aircraft_dir: str | Path = DEFAULT_AIRCRAFT_DIR, model: str = "ebee"):
+        aircraft_dir = Path(aircraft_dir)
+        if not aircraft_dir.is_dir():
+            raise UserError(f"aircraft folder {str(aircraft_dir)!r} does not exist")
+        xml = aircraft_dir / model / f"{model}.xml"
+        if not xml.is_file():
+            raise UserError(f"unknown aircraft {model!r}: no {model}/{model}.xml in {str(aircraft_dir)!r}")
+        self.origin = origin
+        self.model = model
+        self._xml_key = str(xml.resolve())
+        self._fdm = _load_fdm(aircraft_dir.resolve(), model)
+        pm = self._fdm.get_property_manager()
+        missing = [p for p in _WRITTEN if not pm.hasNode(p)]
+        if missing:
+            raise UserError(f"aircraft {model!r}: JSBSim has no writable property {', '.join(missing)}")
+        self._nodes = {p: pm.get_node(p, False) for p in _WRITTEN + _READ}
+        for p, node in self._nodes.items():
+            if node is None:
+                raise UserError(f"aircraft {model!r}: JSBSim has no property {p!r}")
+        self._fdm.set_dt(self.DT_S)
+        self._run = self._fdm.run
+        self._set_ail = self._nodes["fcs/aileron-cmd-norm"].set_double_value
+        self._set_elev = self._nodes["fcs/elevator-cmd-norm"].set_double_value
+        self._set_thr = self._nodes["fcs/throttle-cmd-norm"].set_double_value
+        self._getters = tuple(self._nodes[p].get_double_value for p in _READ)
+        # ENU from JSBSim's ECEF (WGS-84, as geo.py): e = R (x - x0). R is recovered
+        # through geo.py's public functions (the map is linear in the ECEF offset).
+        x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
+        cols = []
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = 1000.0
+            cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
+        self._r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
+        self._x0 = x0
+        self._supply_v = MOTOR_MAX_VOLTS
+        self._controls: Controls | None = None
+        self._t0_s = 0.0
+        self._wind = (0.0, 0.0, 0.0)  # mean wind NED, m/s
+        self._turb = (0, 0.0, 0)  # (turb-type, W20 fps, severity)
+        self._seed = 0
+        self._gust: GustProfile | None = None
+        self._last_reset: tuple | None = None
+        self.trim: TrimPoint | None = None
+
+    # ------------------------------------------------------------------ setup
+
+    def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float, airspeed_mps: float) -> AirframeState:
+        """Start airborne, wings level, trimmed for level flight at airspeed_mps (true)."""
+        for name, v in (("east_m", east_m), ("north_m", north_m), ("up_m", up_m), ("heading_deg", heading_deg)):
+            if not math.isfinite(float(v)):
+                raise UserError(f"{name} must be finite, got {v!r}")
+        airspeed_mps = _check_positive_finite("airspeed_mps", airspeed_mps)
+        if float(up_m) <= 0.0:
+            raise UserError(f"up_m must be above the ground (> 0), got {up_m!r}")
+        alt_m = self.origin.alt_m + float(up_m)
+        trim = self.trim_point(airspeed_mps, alt_m)
+        lat, lon, _ = self.origin.to_geodetic(float(east_m), float(north_m), float(up_m))
+        self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps)
+        self.trim = trim
+        controls = Controls(trim.roll, trim.pitch, min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / self._supply_v))
+        self._apply_atmosphere(turbulence=False)
+        ic = (lat, lon, alt_m, math.radians(float(heading_deg)) % (2 * math.pi), airspeed_mps, trim.alpha_rad)
+        self._settle(ic, controls)
+        self._apply_atmosphere(turbulence=True)
+        self._gust_active_until = -1.0
+        self._t0_s = self._fdm.get_sim_time()
+        return self.state
+
+    def trim_point(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
+        """Level-flight trim at true airspeed and altitude (cached; solved with the FDM)."""
+        key = (self._xml_key, round(airspeed_mps * 1000), round(alt_m * 10))
+        tp = _TRIM_CACHE.get(key)
+        if tp is None:
+            tp = self._solve_trim(airspeed_mps, alt_m)
+            _TRIM_CACHE[key] = tp
+        return tp
+
+    def set_wind(self, speed_mps: float, from_deg: float, turbulence: str | int = "none", seed: int = 0) -> None:
+        """Steady wind (blowing from from_deg, clockwise from north), Dryden turbulence, seed."""
+        try:
+            speed = float(speed_mps)
+            frm = float(from_deg)
+        except (TypeError, ValueError):
+            raise UserError(f"wind speed and direction must be numbers, got {speed_mps!r}, {from_deg!r}") from None
+        if not math.isfinite(speed) or speed < 0.0:
+            raise UserError(f"wind speed must be a finite number >= 0 m/s, got {speed_mps!r}")
+        if speed > MAX_WIND_MPS:
+            raise UserError(f"wind speed {speed_mps!r} m/s is above the {MAX_WIND_MPS:g} m/s the model supports")
+        if not math.isfinite(frm):
+            raise UserError(f"wind direction must be finite, got {from_deg!r}")
+        self._wind = wind_ned_mps(speed, frm)
+        self._turb = turbulence_settings(turbulence)
+        self._seed = int(seed)
+        if self._last_reset is not None and self.t_s == 0.0:
+            # Wind set between reset() and the first step: start again in this air mass.
+            self.reset(*self._last_reset)
+        else:
+            self._apply_atmosphere(turbulence=True)
+
+    def set_gust(self, t_start_s: float, duration_s: float, amplitude_mps: float, from_deg: float) -> None:
+        """A 1 - cos gust (MIL-F-8785C discrete gust shape) added to the wind."""
+        self._gust = GustProfile(float(t_start_s), float(duration_s), float(amplitude_mps), float(from_deg))
+
+    def set_supply_voltage(self, volts: float) -> None:
+        """Battery terminal voltage at the ESC: the motor sees duty * volts."""
+        v = float(volts)
+        if not math.isfinite(v) or v < 0.0:
+            raise ValueError(f"supply voltage must be finite and >= 0, got {volts!r}")
+        self._supply_v = v
+        if self._controls is not None:
+            self._set_thr(self._controls.throttle * v / MOTOR_MAX_VOLTS)
+
+    # ------------------------------------------------------------------ running
+
+    def step(self, controls: Controls, n: int = 1) -> None:
+        """Advance n * 1/120 s holding controls."""
+        if controls is not self._controls:
+            self._write_controls(controls)
+        run = self._run
+        gust = self._gust
+        if gust is None:
+            for _ in range(n):
+                run()
+            return
+        t_rel = self._fdm.get_sim_time() - self._t0_s
+        if t_rel + n * self.DT_S < gust.t_start_s or t_rel > gust.t_end_s + self.DT_S:
+            for _ in range(n):
+                run()
+            if t_rel > gust.t_end_s + self.DT_S:
+                self._write_gust((0.0, 0.0, 0.0))
+            return
+        for i in range(n):
+            self._write_gust(gust.ned_mps(t_rel + i * self.DT_S))
+            run()
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time since reset, s."""
+        return self._fdm.get_sim_time() - self._t0_s
+
+    @property
+    def state(self) -> AirframeState:
+        """The current state, read from JSBSim (about 36 property reads)."""
+        (lat, lon, h_ft, ex, ey, ez, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, vg, alpha, beta,
+         wn, we, wd, i_w, rpm, thrust, thr_pos, p_psf, t_r, rho, m_slug, _ud, _wd, _qd, _pd) = [g() for g in self._getters]
+        dx = ex * FT_M - self._x0[0]
+        dy = ey * FT_M - self._x0[1]
+        dz = ez * FT_M - self._x0[2]
+        rm = self._r_enu
+        east = rm[0, 0] * dx + rm[0, 1] * dy + rm[0, 2] * dz
+        north = rm[1, 0] * dx + rm[1, 1] * dy + rm[1, 2] * dz
+        alt = h_ft * FT_M
+        k = LBF_N / (m_slug * SLUG_KG)  # lbf -> specific force m/s^2
+        v_w = thr_pos * MOTOR_MAX_VOLTS
+        supply = self._supply_v
+        # ESC conserves power: supply current = winding power / supply voltage.
+        i_supply = (v_w * i_w / supply) if supply > 0.0 else 0.0
+        return AirframeState(
+            t_s=self._fdm.get_sim_time() - self._t0_s,
+            lat_deg=lat, lon_deg=lon, alt_m=alt,
+            east_m=float(east), north_m=float(north), up_m=alt - self.origin.alt_m,
+            vel_ned_mps=(vn * FT_M, ve * FT_M, vd * FT_M),
+            roll_rad=phi, pitch_rad=theta, yaw_rad=psi % (2.0 * math.pi),
+            p_radps=p, q_radps=q, r_radps=r,
+            accel_body_mps2=(fx * k, fy * k, fz * k),
+            airspeed_mps=vt * FT_M, groundspeed_mps=vg * FT_M, climb_rate_mps=-vd * FT_M,
+            alpha_rad=alpha, beta_rad=beta,
+            wind_ned_mps=(wn * FT_M, we * FT_M, wd * FT_M),
+            motor_current_a=i_supply, motor_voltage_v=supply, motor_rpm=rpm,
+            pressure_pa=p_psf * PSF_PA, temperature_k=t_r * (5.0 / 9.0), air_density_kgpm3=rho * SLUGFT3_KGM3,
+            winding_current_a=i_w, winding_voltage_v=v_w, thrust_n=thrust * LBF_N,
+        )
+
+    @property
+    def fdm(self) -> jsbsim.FGFDMExec:
+        """The underlying JSBSim executive (for benchmarks and tests)."""
+        return self._fdm
+
+    # ------------------------------------------------------------------ internals
+
+    def _write_controls(self, c: Controls) -> None:
+        roll = min(1.0, max(-1.0, c.roll))
+        pitch = min(1.0, max(-1.0, c.pitch))
+        thr = min(1.0, max(0.0, c.throttle))
+        self._set_ail(roll)
+        self._set_elev(-pitch)  # JSBSim elevator-cmd-norm: + = trailing edge down (nose down)
+        self._set_thr(thr * self._supply_v / MOTOR_MAX_VOLTS)
+        self._controls = c
+
+    def _write_gust(self, ned: tuple[float, float, float]) -> None:
+        n = self._nodes
+        n["atmosphere/gust-north-fps"].set_double_value(ned[0] / FT_M)
+        n["atmosphere/gust-east-fps"].set_double_value(ned[1] / FT_M)
+        n["atmosphere/gust-down-fps"].set_double_value(ned[2] / FT_M)
+
+    def _apply_atmosphere(self, turbulence: bool) -> None:
+        n = self._nodes
+        n["atmosphere/wind-north-fps"].set_double_value(self._wind[0] / FT_M)
+        n["atmosphere/wind-east-fps"].set_double_value(self._wind[1] / FT_M)
+        n["atmosphere/wind-down-fps"].set_double_value(self._wind[2] / FT_M)
+        self._write_gust((0.0, 0.0, 0.0))
+        ttype, w20_fps, severity = self._turb if turbulence else (0, 0.0, 0)
+        n["atmosphere/randomseed"].set_double_value(float(self._seed))
+        n["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"].set_double_value(w20_fps)
+        n["atmosphere/turbulence/milspec/severity"].set_double_value(float(severity))
+        n["atmosphere/turb-type"].set_double_value(float(ttype))
+
+    def _set_ic(self, lat, lon, alt_m, psi_rad, airspeed_mps, alpha_rad) -> None:
+        n = self._nodes
+        n["ic/terrain-elevation-ft"].set_double_value(self.origin.alt_m / FT_M)
+        n["ic/lat-geod-deg"].set_double_value(lat)
+        n["ic/long-gc-deg"].set_double_value(lon)
+        n["ic/h-sl-ft"].set_double_value(alt_m / FT_M)
+        n["ic/psi-true-rad"].set_double_value(psi_rad)
+        n["ic/phi-rad"].set_double_value(0.0)
+        n["ic/beta-rad"].set_double_value(0.0)
+        n["ic/vt-fps"].set_double_value(airspeed_mps / FT_M)
+        n["ic/gamma-rad"].set_double_value(0.0)
+        n["ic/alpha-rad"].set_double_value(alpha_rad)
+        for p in ("ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
+            n[p].set_double_value(0.0)
+
+    def _settle(self, ic: tuple, controls: Controls) -> None:
+        """Impose the initial state, spin the propeller and servos up, impose it again.
+
+        JSBSim's run_ic() re-imposes the kinematics but keeps the propeller's
+        speed and the servo filters, so short segments of flight between
+        run_ic() calls bring them to steady state at (almost) the target speed.
+        """
+        self._write_controls(controls)
+        for _ in range(self.WARMUP_SEGMENTS):
+            self._set_ic(*ic)
+            self._fdm.run_ic()
+            for _ in range(self.WARMUP_STEPS):
+                self._run()
+        self._set_ic(*ic)
+        self._fdm.run_ic()
+
+    def _solve_trim(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
+        """Solve (alpha, pitch, roll, duty) for udot = wdot = qdot = pdot = 0, wings level, gamma = 0."""
+        lat, lon = self.origin.lat_deg, self.origin.lon_deg
+        saved = (self._wind, self._turb)
+        self._wind, self._turb = (0.0, 0.0, 0.0), (0, 0.0, 0)
+        self._apply_atmosphere(turbulence=False)
+        supply = self._supply_v
+        self._supply_v = MOTOR_MAX_VOLTS
+        get_ud = self._nodes["accelerations/udot-ft_sec2"].get_double_value
+        get_wd = self._nodes["accelerations/wdot-ft_sec2"].get_double_value
+        get_qd = self._nodes["accelerations/qdot-rad_sec2"].get_double_value
+        get_pd = self._nodes["accelerations/pdot-rad_sec2"].get_double_value
+
+        def residual(x):
+            alpha, pitch, roll, thr = x
+            self._settle((lat, lon, alt_m, 0.0, airspeed_mps, alpha), Controls(roll, pitch, thr))
+            # Angular accelerations scaled by a typical lever (c/2) so the residuals weigh alike.
+            return np.array([get_ud() * FT_M, get_wd() * FT_M, get_qd() * 0.13, get_pd() * 0.13])
+
+        x0 = np.array([0.03, 0.0, 0.0, 0.4])
+        sol = least_squares(residual, x0, bounds=([-0.15, -1.0, -0.3, 0.0], [0.25, 1.0, 0.3, 1.0]), diff_step=1e-4,
+                            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
+        res = residual(sol.x)
+        self._supply_v = supply
+        self._wind, self._turb = saved
+        alpha, pitch, roll, thr = (float(v) for v in sol.x)
+        return TrimPoint(airspeed_mps, alt_m, alpha, pitch, roll, thr, float(np.max(np.abs(res / [1, 1, 0.13, 0.13]))))
+
+
+def _load_fdm(aircraft_dir: Path, model: str) -> jsbsim.FGFDMExec:
+    """Load `model` from aircraft_dir with JSBSim's console output silenced.
+
+    No <output> element exists in our model, and output is disabled anyway, so
+    nothing is written to the working directory.
+    """
+    jsbsim.FGJSBBase().debug_lvl = 0  # the startup banner is printed by the constructor
+    root = aircraft_dir.parent
+    fdm = jsbsim.FGFDMExec(str(root), None)
+    fdm.set_debug_level(0)
+    fdm.disable_output()
+    with _quiet_stdout():
+        ok = fdm.load_model_with_paths(model, str(aircraft_dir), str(aircraft_dir / model / "Engines"),
+                                       str(aircraft_dir / model / "Systems"), True)
+    if not ok:
+        raise UserError(f"JSBSim could not load aircraft {model!r} from {str(aircraft_dir)!r}")
+    return fdm
+
+
+class _quiet_stdout:
+    """Redirect the C-level stdout to /dev/null (JSBSim prints warnings with cout)."""
+
+    def __enter__(self):
+        import sys
+
+        sys.stdout.flush()
+        self._fd = os.dup(1)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+        return self
+
+    def __exit__(self, *exc):
+        os.dup2(self._fd, 1)
+        os.close(self._fd)
+        return False

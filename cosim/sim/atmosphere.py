@@ -1,0 +1,99 @@
+"""Wind, turbulence and gust helpers for the JSBSim airframe (pure functions).
+
+Directions are meteorological: `from_deg` is where the wind comes from,
+clockwise from north; the NED wind vector points where it blows to.
+
+Turbulence levels follow MIL-F-8785C's low-altitude Dryden model as JSBSim
+implements it (atmosphere/turb-type 3): below 1000 ft the intensity is set by
+the wind speed at 20 ft, W20 = 15 / 30 / 45 kt for light / moderate / severe
+(MIL-F-8785C, fig. 10 and sec. 3.7.2.1); above 2000 ft by the
+probability-of-exceedance index (JSBSim's `milspec/severity`, 3 / 4 / 6 for
+the same levels); JSBSim blends the two in between.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cosim.errors import UserError
+
+KT_MPS = 0.514444444
+FT_M = 0.3048
+TURB_TYPE_MILSPEC = 3  # JSBSim ttMilspec: Dryden spectra, MIL-F-8785C
+
+# level -> (W20 kt, probability-of-exceedance index)
+TURBULENCE_LEVELS = {
+    "none": (0.0, 0),
+    "light": (15.0, 3),
+    "moderate": (30.0, 4),
+    "severe": (45.0, 6),
+}
+_SEVERITY_W20_KT = {0: 0.0, 1: 5.0, 2: 10.0, 3: 15.0, 4: 30.0, 5: 37.5, 6: 45.0, 7: 60.0}
+
+
+def wind_ned_mps(speed_mps: float, from_deg: float) -> tuple[float, float, float]:
+    """Horizontal wind blowing from from_deg at speed_mps -> (north, east, down) m/s."""
+    a = math.radians(from_deg)
+    return (-speed_mps * math.cos(a), -speed_mps * math.sin(a), 0.0)
+
+
+def turbulence_settings(turbulence: str | int) -> tuple[int, float, int]:
+    """Level name or severity index 0..7 -> (JSBSim turb-type, W20 in ft/s, severity index).
+
+    An integer is the MIL-F-8785C probability-of-exceedance index (0 = none,
+    3 light, 4 moderate, 6 severe, 7 extreme), with W20 taken from the same scale.
+    """
+    if isinstance(turbulence, bool):
+        raise UserError(f"turbulence must be one of {sorted(TURBULENCE_LEVELS)} or 0..7, got {turbulence!r}")
+    if isinstance(turbulence, str):
+        key = turbulence.strip().lower()
+        if key not in TURBULENCE_LEVELS:
+            raise UserError(f"turbulence {turbulence!r} is not one of {', '.join(TURBULENCE_LEVELS)}")
+        w20_kt, sev = TURBULENCE_LEVELS[key]
+    elif isinstance(turbulence, int):
+        if not 0 <= turbulence <= 7:
+            raise UserError(f"turbulence severity {turbulence!r} is outside 0..7")
+        sev = turbulence
+        w20_kt = _SEVERITY_W20_KT[sev]
+    else:
+        raise UserError(f"turbulence must be a level name or an integer 0..7, got {turbulence!r}")
+    if sev == 0:
+        return (0, 0.0, 0)
+    return (TURB_TYPE_MILSPEC, w20_kt * KT_MPS / FT_M, sev)
+
+
+@dataclass(frozen=True, slots=True)
+class GustProfile:
+    """Discrete 1 - cos gust: v(t) = A/2 (1 - cos(2 pi (t - t0) / T)) for t0 <= t <= t0 + T.
+
+    The shape of MIL-F-8785C sec. 3.7.3 (full-wavelength form); it blows from
+    from_deg, horizontally, peaking at amplitude_mps halfway through.
+    """
+
+    t_start_s: float
+    duration_s: float
+    amplitude_mps: float
+    from_deg: float
+
+    def __post_init__(self):
+        for name in ("t_start_s", "duration_s", "amplitude_mps", "from_deg"):
+            if not math.isfinite(getattr(self, name)):
+                raise UserError(f"gust {name} must be finite, got {getattr(self, name)!r}")
+        if self.duration_s <= 0.0:
+            raise UserError(f"gust duration_s must be > 0, got {self.duration_s!r}")
+        if abs(self.amplitude_mps) > 25.0:
+            raise UserError(f"gust amplitude {self.amplitude_mps!r} m/s is above 25 m/s")
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t_start_s + self.duration_s
+
+    def speed_mps(self, t_s: float) -> float:
+        """Gust speed at time t_s (0 outside the gust)."""
+        if t_s < self.t_start_s or t_s > self.t_end_s:
+            return 0.0
+        return 0.5 * self.amplitude_mps * (1.0 - math.cos(2.0 * math.pi * (t_s - self.t_start_s) / self.duration_s))
+
+    def ned_mps(self, t_s: float) -> tuple[float, float, float]:
+        return wind_ned_mps(self.speed_mps(t_s), self.from_deg)
