@@ -1,0 +1,259 @@
+"""Typed telemetry events decoded from MAVLink messages.
+
+Every event is a small frozen dataclass with SI units in its field names and a
+`t_s` stamp on the *vehicle's* clock (seconds since the autopilot booted, from
+`time_boot_ms` where the message carries it; otherwise the latest vehicle time
+the link has seen). The onboard code never looks at a wall clock, so it cannot
+tell a lock-stepped simulation from a real flight.
+
+`decode(msg, t_now_s)` is a pure function: one pymavlink message in, one event
+(or None for messages we do not surface) out. The scaled integers of MAVLink
+(1e7 degrees, mm, cm/s, centidegrees, mV, cA) are converted here and only here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# Plane custom-mode numbers (ArduPlane `Mode::Number`), the names used across cosim.
+ARDUPLANE_MODES: dict[int, str] = {
+    0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 3: "TRAINING", 4: "ACRO", 5: "FBWA", 6: "FBWB",
+    7: "CRUISE", 8: "AUTOTUNE", 10: "AUTO", 11: "RTL", 12: "LOITER", 13: "TAKEOFF",
+    14: "AVOID_ADSB", 15: "GUIDED", 16: "INITIALISING",
+}
+
+# PX4 packs its mode as custom_mode = main_mode << 16 | sub_mode << 24
+# (px4_custom_mode.h). Main modes and the AUTO sub-modes we use:
+PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
+PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4 custom_mode -> e.g. 'AUTO.LOITER', 'POSCTL'."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    main_name = next((k for k, v in PX4_MAIN.items() if v == main), f"MAIN{main}")
+    if main_name == "AUTO":
+        sub_name = next((k for k, v in PX4_AUTO_SUB.items() if v == sub), f"SUB{sub}")
+        return f"AUTO.{sub_name}"
+    return main_name
+
+
+def mode_name(custom_mode: int, flavour: str) -> str:
+    """Human name of a HEARTBEAT.custom_mode for 'ardupilot' or 'px4'."""
+    if flavour == "px4":
+        return px4_mode_name(custom_mode)
+    return ARDUPLANE_MODES.get(custom_mode, f"MODE{custom_mode}")
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    t_s: float
+    sysid: int
+    compid: int
+    mav_type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    armed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ModeChange:
+    t_s: float
+    custom_mode: int
+    mode: str            # e.g. 'GUIDED' (ArduPilot) or 'AUTO.LOITER' (PX4)
+    previous: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class Position:
+    """GLOBAL_POSITION_INT: the autopilot's fused (EKF) position."""
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_m: float                       # above mean sea level
+    relative_alt_m: float              # above home
+    vel_ned_mps: tuple[float, float, float]
+    heading_deg: float | None          # None when the autopilot does not know it
+
+
+@dataclass(frozen=True, slots=True)
+class GpsRaw:
+    """GPS_RAW_INT: one raw receiver fix."""
+    t_s: float
+    fix_type: int                      # GPS_FIX_TYPE: 3 = 3D fix
+    lat_deg: float
+    lon_deg: float
+    alt_m: float                       # above mean sea level
+    eph: float | None                  # horizontal dilution (HDOP), None if unknown
+    epv: float | None
+    groundspeed_mps: float | None
+    course_deg: float | None
+    satellites: int | None
+    h_acc_m: float | None              # 1-sigma horizontal accuracy, None if not given
+    v_acc_m: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rollspeed_radps: float
+    pitchspeed_radps: float
+    yawspeed_radps: float
+
+
+@dataclass(frozen=True, slots=True)
+class VfrHud:
+    t_s: float
+    airspeed_mps: float
+    groundspeed_mps: float
+    heading_deg: float
+    throttle_pct: float
+    alt_m: float
+    climb_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class Battery:
+    t_s: float
+    source: str                        # 'SYS_STATUS' or 'BATTERY_STATUS'
+    voltage_v: float | None
+    current_a: float | None            # None: not measured
+    remaining_pct: float | None
+    consumed_mah: float | None         # BATTERY_STATUS only
+    energy_consumed_j: float | None    # BATTERY_STATUS only
+
+
+@dataclass(frozen=True, slots=True)
+class Wind:
+    t_s: float
+    from_deg: float                    # direction the wind comes FROM, 0 = north, clockwise
+    speed_mps: float
+    speed_z_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class SystemTime:
+    t_s: float
+    time_unix_usec: int
+
+
+@dataclass(frozen=True, slots=True)
+class CommandAck:
+    t_s: float
+    command: int
+    result: int                        # MAV_RESULT
+    result_name: str
+
+
+@dataclass(frozen=True, slots=True)
+class MissionProgress:
+    t_s: float
+    seq: int
+    reached: bool                      # True: MISSION_ITEM_REACHED; False: MISSION_CURRENT
+    total: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class StatusText:
+    t_s: float
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    t_s: float
+    name: str
+    value: float
+    index: int
+    count: int
+
+
+TelemetryEvent = (Heartbeat | ModeChange | Position | GpsRaw | Attitude | VfrHud | Battery | Wind
+                  | SystemTime | CommandAck | MissionProgress | StatusText | ParamValue)
+
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+                    4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
+
+_UNIX_EPOCH_THRESHOLD_US = 10**15  # a time_usec above this (~31 years) is UNIX time, not boot time
+
+
+def message_time_s(msg, t_now_s: float) -> float:
+    """The vehicle time a message is stamped with: its time_boot_ms, else `t_now_s`."""
+    ms = getattr(msg, "time_boot_ms", None)
+    if ms is not None:
+        return ms / 1000.0
+    return t_now_s
+
+
+def _opt(value, scale: float, invalid) -> float | None:
+    return None if value == invalid else value * scale
+
+
+def decode(msg, t_now_s: float) -> TelemetryEvent | None:
+    """One pymavlink message -> a typed event, or None if it is not telemetry we surface.
+
+    `t_now_s` is the latest vehicle time known, for messages without time_boot_ms.
+    HEARTBEAT is decoded to `Heartbeat` (mode changes are detected by the link,
+    which knows the previous mode).
+    """
+    kind = msg.get_type()
+    t_s = message_time_s(msg, t_now_s)
+    if kind == "GLOBAL_POSITION_INT":
+        return Position(t_s, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3,
+                        (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01),
+                        None if msg.hdg == 65535 else msg.hdg * 0.01)
+    if kind == "GPS_RAW_INT":
+        # ArduPilot stamps GPS_RAW_INT with UNIX time; our simulator with boot time.
+        t_gps = t_now_s if msg.time_usec > _UNIX_EPOCH_THRESHOLD_US or msg.time_usec == 0 else msg.time_usec * 1e-6
+        h_acc = getattr(msg, "h_acc", 0)
+        v_acc = getattr(msg, "v_acc", 0)
+        return GpsRaw(t_gps, msg.fix_type, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
+                      _opt(msg.eph, 0.01, 65535), _opt(msg.epv, 0.01, 65535),
+                      _opt(msg.vel, 0.01, 65535), _opt(msg.cog, 0.01, 65535),
+                      None if msg.satellites_visible == 255 else msg.satellites_visible,
+                      h_acc * 1e-3 if h_acc else None, v_acc * 1e-3 if v_acc else None)
+    if kind == "ATTITUDE":
+        return Attitude(t_s, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
+    if kind == "VFR_HUD":
+        return VfrHud(t_s, msg.airspeed, msg.groundspeed, float(msg.heading), float(msg.throttle), msg.alt, msg.climb)
+    if kind == "SYS_STATUS":
+        return Battery(t_s, "SYS_STATUS", _opt(msg.voltage_battery, 1e-3, 65535), _opt(msg.current_battery, 0.01, -1),
+                       None if msg.battery_remaining == -1 else float(msg.battery_remaining), None, None)
+    if kind == "BATTERY_STATUS":
+        cells = [v for v in msg.voltages if v != 65535]
+        voltage = sum(cells) * 1e-3 if cells else None
+        return Battery(t_s, "BATTERY_STATUS", voltage, _opt(msg.current_battery, 0.01, -1),
+                       None if msg.battery_remaining == -1 else float(msg.battery_remaining),
+                       _opt(msg.current_consumed, 1.0, -1), _opt(msg.energy_consumed, 100.0, -1))
+    if kind == "WIND":
+        return Wind(t_s, msg.direction % 360.0, msg.speed, msg.speed_z)
+    if kind == "SYSTEM_TIME":
+        return SystemTime(t_s, msg.time_unix_usec)
+    if kind == "COMMAND_ACK":
+        return CommandAck(t_s, msg.command, msg.result, MAV_RESULT_NAMES.get(msg.result, str(msg.result)))
+    if kind == "MISSION_CURRENT":
+        return MissionProgress(t_s, msg.seq, False, getattr(msg, "total", 0) or None)
+    if kind == "MISSION_ITEM_REACHED":
+        return MissionProgress(t_s, msg.seq, True, None)
+    if kind == "STATUSTEXT":
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
+        return StatusText(t_s, msg.severity, text.rstrip("\x00"))
+    if kind == "PARAM_VALUE":
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode("ascii", "replace")
+        value = msg.param_value
+        if not math.isfinite(value):
+            value = float("nan")
+        return ParamValue(t_s, name.rstrip("\x00"), value, msg.param_index, msg.param_count)
+    if kind == "HEARTBEAT":
+        armed = bool(msg.base_mode & 128)  # MAV_MODE_FLAG_SAFETY_ARMED
+        return Heartbeat(t_s, msg.get_srcSystem(), msg.get_srcComponent(), msg.type, msg.autopilot,
+                         msg.base_mode, msg.custom_mode, msg.system_status, armed)
+    return None

@@ -1,0 +1,104 @@
+"""Simulated position sensing: a GPS receiver and the autopilot's fused (EKF) estimate.
+
+A u-blox-class receiver's error is dominated by slowly wandering, metre-level
+errors (ionosphere, troposphere, multipath) plus a little white noise. We model
+each horizontal axis and the vertical as
+
+    b[k+1] = phi * b[k] + sigma_b * sqrt(1 - phi^2) * w,   phi = exp(-dt / tau)
+    error  = b + sigma_w * v,                              w, v ~ N(0, 1)
+
+a first-order Gauss-Markov process (a bounded random walk, stationary std
+sigma_b, correlation time tau) plus white noise. Defaults (assumed, typical of
+single-frequency GNSS with SBAS off): sigma_b 1.2 m horizontal / 2.0 m vertical,
+tau 60 s, sigma_w 0.3 m; velocity noise 0.1 m/s. Fixes come at `rate_hz`
+(5 Hz default, ArduPilot's GPS_RATE_MS default 200 ms).
+
+The EKF estimate in GLOBAL_POSITION_INT is the truth plus the same kind of
+process with a smaller spread (0.3 m, tau 20 s): ArduPilot's EKF3 fuses the
+GPS with the IMU and barometer, so its output is smooth and close to the truth.
+
+Both own no generator: each takes the `numpy.random.Generator` it is given.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class GpsFix:
+    """One fix in local ENU metres (true position + modelled error)."""
+    t_s: float
+    east_m: float
+    north_m: float
+    up_m: float
+    vel_ned_mps: tuple[float, float, float]
+    h_acc_m: float          # the receiver's own 1-sigma horizontal accuracy claim
+    v_acc_m: float
+    satellites: int
+
+
+class GaussMarkov3:
+    """Three independent first-order Gauss-Markov errors (east, north, up), metres."""
+
+    def __init__(self, rng: np.random.Generator, sigma_h_m: float, sigma_v_m: float, tau_s: float):
+        self._rng = rng
+        self._sigma = np.array([sigma_h_m, sigma_h_m, sigma_v_m])
+        self.tau_s = tau_s
+        self.bias_m = self._sigma * rng.standard_normal(3)   # start in the stationary distribution
+        self._t_s: float | None = None
+
+    def at(self, t_s: float) -> np.ndarray:
+        """Bias (3,) in m at time t_s (advancing the process from the previous call)."""
+        if self._t_s is not None and t_s > self._t_s:
+            phi = math.exp(-(t_s - self._t_s) / self.tau_s)
+            self.bias_m = phi * self.bias_m + self._sigma * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(3)
+        self._t_s = t_s
+        return self.bias_m
+
+
+class GpsModel:
+    """A GPS receiver producing fixes at `rate_hz` from the true ENU state."""
+
+    def __init__(self, rng: np.random.Generator, rate_hz: float = 5.0, sigma_h_m: float = 1.2,
+                 sigma_v_m: float = 2.0, tau_s: float = 60.0, white_m: float = 0.3,
+                 vel_noise_mps: float = 0.1, satellites: int = 12):
+        if rate_hz <= 0:
+            raise ValueError("GPS rate must be > 0 Hz")
+        self.period_s = 1.0 / rate_hz
+        self._rng = rng
+        self._bias = GaussMarkov3(rng, sigma_h_m, sigma_v_m, tau_s)
+        self._white_m = white_m
+        self._vel_noise_mps = vel_noise_mps
+        self._h_acc_m = math.hypot(sigma_h_m, white_m)
+        self._v_acc_m = math.hypot(sigma_v_m, white_m)
+        self._satellites = satellites
+        self.next_fix_s = 0.0
+
+    def due(self, t_s: float) -> bool:
+        return t_s + 1e-9 >= self.next_fix_s
+
+    def fix(self, t_s: float, east_m: float, north_m: float, up_m: float,
+            vel_ned_mps: tuple[float, float, float]) -> GpsFix:
+        """A fix of the true position (m, ENU) and velocity (m/s, NED) at t_s; schedules the next."""
+        self.next_fix_s = max(self.next_fix_s + self.period_s, t_s)
+        b = self._bias.at(t_s)
+        w = self._white_m * self._rng.standard_normal(3)
+        dv = self._vel_noise_mps * self._rng.standard_normal(3)
+        vel = (vel_ned_mps[0] + dv[0], vel_ned_mps[1] + dv[1], vel_ned_mps[2] + dv[2])
+        return GpsFix(t_s, east_m + b[0] + w[0], north_m + b[1] + w[1], up_m + b[2] + w[2], vel,
+                      self._h_acc_m, self._v_acc_m, self._satellites)
+
+
+class EkfPositionModel:
+    """The autopilot's fused position: truth + small smooth error (m, ENU)."""
+
+    def __init__(self, rng: np.random.Generator, sigma_h_m: float = 0.3, sigma_v_m: float = 0.5, tau_s: float = 20.0):
+        self._bias = GaussMarkov3(rng, sigma_h_m, sigma_v_m, tau_s)
+
+    def estimate(self, t_s: float, east_m: float, north_m: float, up_m: float) -> tuple[float, float, float]:
+        b = self._bias.at(t_s)
+        return east_m + b[0], north_m + b[1], up_m + b[2]
