@@ -1,0 +1,107 @@
+"""Byte links for the PX4 bridge: a TCP server (PX4 SITL connects to us) and a serial port (HITL).
+
+PX4 SITL's simulator_mavlink module is the TCP *client* (`simulator_mavlink start -c
+4560+i`, retrying every 0.5 ms), so the simulator listens. On a real board with
+SYS_HITL=1 the same MAVLink goes over the board's USB serial port.
+Timeouts here are wall-clock I/O deadlines only; they never change a result,
+they only decide when to give up on a silent peer.
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+
+from cosim.bridges.errors import BridgeError
+
+PX4_BASE_PORT = 4560
+
+
+class TcpServerLink:
+    """Listen on host:port (0 = ephemeral), accept one peer, exchange bytes with it."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = PX4_BASE_PORT):
+        self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.server.bind((host, port))
+        except OSError as exc:
+            self.server.close()
+            raise BridgeError(f"cannot listen on TCP {host}:{port} for PX4: {exc}") from None
+        self.server.listen(1)
+        self.host, self.port = self.server.getsockname()[:2]
+        self.conn: socket.socket | None = None
+        self.peer = None
+
+    def describe(self) -> str:
+        return f"TCP {self.host}:{self.port}"
+
+    def accept(self, timeout_s: float) -> None:
+        self.server.settimeout(timeout_s)
+        try:
+            conn, addr = self.server.accept()
+        except socket.timeout:
+            raise BridgeError(f"no PX4 connected to TCP {self.host}:{self.port} within {timeout_s:g} s; "
+                              f"start PX4 SITL (simulator_mavlink connects to 4560 + instance)") from None
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # lock-step: one small frame at a time
+        self.conn, self.peer = conn, addr
+
+    def send(self, data: bytes) -> None:
+        try:
+            self.conn.sendall(data)
+        except OSError as exc:
+            raise BridgeError(f"PX4 at {self.peer} went away while we were sending: {exc}") from None
+
+    def recv(self, timeout_s: float) -> bytes:
+        """Bytes available within timeout_s (b'' if none). Raises BridgeError when the peer closed."""
+        r, _, _ = select.select([self.conn], [], [], max(timeout_s, 0.0))
+        if not r:
+            return b""
+        try:
+            data = self.conn.recv(65536)
+        except OSError as exc:
+            raise BridgeError(f"PX4 at {self.peer}: connection error {exc}") from None
+        if not data:
+            raise BridgeError(f"PX4 at {self.peer} closed the connection")
+        return data
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+        self.server.close()
+
+
+class SerialLink:
+    """A serial device (PX4 HITL over USB): DEVICE or DEVICE:BAUD, default 921600 baud."""
+
+    def __init__(self, spec: str):
+        try:
+            import serial  # pyserial, a pymavlink dependency
+        except ImportError:  # pragma: no cover - depends on the install
+            raise BridgeError("--serial needs pyserial (pip install pyserial)") from None
+        device, _, baud = spec.rpartition(":") if spec.rsplit(":", 1)[-1].isdigit() else (spec, "", "")
+        self.device = device or spec
+        self.baud = int(baud) if baud else 921600
+        try:
+            self.port = serial.Serial(self.device, self.baud, timeout=0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise BridgeError(f"cannot open serial port {self.device} at {self.baud} baud: {exc}") from None
+        self.peer = self.device
+
+    def describe(self) -> str:
+        return f"serial {self.device} @ {self.baud}"
+
+    def accept(self, timeout_s: float) -> None:
+        return None  # a serial line is there or not; the first HEARTBEAT tells
+
+    def send(self, data: bytes) -> None:
+        self.port.write(data)
+
+    def recv(self, timeout_s: float) -> bytes:
+        r, _, _ = select.select([self.port.fileno()], [], [], max(timeout_s, 0.0))
+        if not r:
+            return b""
+        return self.port.read(self.port.in_waiting or 1)
+
+    def close(self) -> None:
+        self.port.close()

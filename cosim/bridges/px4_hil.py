@@ -1,0 +1,261 @@
+"""PX4 simulator MAVLink API: PX4 (SITL, or HITL on a board) flies our JSBSim eBee.
+
+Protocol (PX4 src/modules/simulation/simulator_mavlink/SimulatorMavlink.cpp and
+the px4-jsbsim-bridge's mavlink_interface.cpp):
+
+* PX4 SITL connects to us on TCP 4560 + instance; HITL uses the board's USB
+  serial port (SYS_HITL = 1). MAVLink 2 only: HIL_SENSOR.id is an extension
+  field and PX4 boots only after a HIL_SENSOR with id 0.
+* We send, each frame, HIL_SENSOR (accel specific force m/s^2, gyro rad/s,
+  magnetometer gauss from the IGRF field at the scenario origin, absolute and
+  differential pressure hPa, pressure altitude m, temperature degC, every field
+  refreshed and flagged in fields_updated - PX4's health checks watch the value
+  stream). HIL_GPS at the GPS rate (noisy fix, degE7 / mm / cm/s / cdeg),
+  HIL_STATE_QUATERNION as ground truth when PX4 asks for it
+  (MAV_CMD_SET_MESSAGE_INTERVAL, answered with COMMAND_ACK) or when enabled,
+  HEARTBEAT and SYSTEM_TIME at 1 Hz of simulated time.
+* PX4 answers HIL_ACTUATOR_CONTROLS (controls[16], armed = mode bit 128, lock-step
+  = flags bit 0), time-stamped with the lock-step clock, i.e. the time_usec of
+  the HIL_SENSOR it answers.
+* Lock-step: after the first controls arrive, frame k+1 is stepped only when the
+  controls answering frame k are in (time_usec >= frame k's); waiting longer
+  than `timeout_s` raises BridgeError naming the frame. Before the first controls
+  (PX4 booting) and in HITL (a real board runs in real time) sensor frames are
+  paced at real time instead.
+
+Bad input: HIL_ACTUATOR_CONTROLS with a non-finite mapped control is counted,
+logged and answered with throttle 0 / neutral surfaces for that frame; MAVLink
+frames that fail CRC are counted (pymavlink robust parsing) and ignored.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from cosim.bridges.errors import BridgeError
+from cosim.bridges.mapping import SAFE, ActuatorMapping, Demand
+from cosim.bridges.sensors import SensorSuite, quaternion_from_euler
+
+log = logging.getLogger(__name__)
+
+ALL_FIELDS = 0x1FFF  # bits 0-12: acc xyz, gyro xyz, mag xyz, abs/diff pressure, pressure alt, temperature
+ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0
+# SYSTEM_TIME needs a Unix time; we never read the wall clock, so simulated time is
+# counted from this fixed instant (2025-01-01T00:00:00Z, the field model's epoch).
+UNIX_EPOCH_BASE_S = 1735689600
+
+
+def _clip_int(x: float, lo: int, hi: int) -> int:
+    return int(min(max(round(x), lo), hi))
+
+
+@dataclass
+class Px4BridgeStats:
+    frames: int = 0  # HIL_SENSOR sent
+    stepped: int = 0  # frames whose controls arrived in lock-step
+    controls: int = 0  # HIL_ACTUATOR_CONTROLS received
+    stale_controls: int = 0  # controls older than the frame waited for
+    bad_controls: int = 0  # non-finite mapped controls -> SAFE
+    bad_mavlink: int = 0  # CRC / framing errors
+    gps: int = 0
+    ground_truth: int = 0
+    commands_acked: int = 0
+    armed: bool = False
+    world_ns: int = 0  # stepping the world (JSBSim + state building)
+    total_ns: int = 0  # our work per frame: world + sensors + encode + send + parse (not the wait)
+    wait_ns: int = 0  # waiting for PX4 (its compute, not ours; includes the parse time)
+
+
+class Px4HilBridge:
+    """One PX4 instance over `link` (TcpServerLink or SerialLink).
+
+    world: HilWorld; mapping: ActuatorMapping (input 'normalized');
+    sensors: SensorSuite; rate_hz: HIL_SENSOR frames per second of simulated time.
+    lockstep: True for SITL (TCP); False for HITL (the board runs on its own clock).
+    clock / sleep: wall-clock functions for real-time pacing only (injectable for tests).
+    """
+
+    MAX_LOGGED = 20
+
+    def __init__(self, world, mapping: ActuatorMapping, sensors: SensorSuite, link, rate_hz: int = 250,
+                 gps_rate_hz: float | None = None, ground_truth_hz: float = 0.0, lockstep: bool = True,
+                 timeout_s: float = 5.0, sysid: int = 1, compid: int = 51, clock=time.monotonic, sleep=time.sleep):
+        if mapping.input != "normalized":
+            raise ValueError(f"PX4 sends normalised controls; mapping {mapping.source} has input {mapping.input!r}")
+        self.world = world
+        self.mapping = mapping
+        self.sensors = sensors
+        self.link = link
+        self.rate_hz = int(rate_hz)
+        self.gps_period_s = 1.0 / (gps_rate_hz or sensors.config.gps_rate_hz)
+        self.truth_period_s = 1.0 / ground_truth_hz if ground_truth_hz > 0 else None
+        self.lockstep = lockstep
+        self.timeout_s = timeout_s
+        self.clock, self.sleep = clock, sleep
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.rx = mavlink2.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.stats = Px4BridgeStats()
+        self.demand: Demand = SAFE
+        self._got_controls = False
+        self._last_controls_t_us = -1
+        self._next_gps_s = 0.0
+        self._next_truth_s = 0.0
+        self._next_1hz_s = 0.0
+        self._pace_t0 = None
+
+    # --- wire ---------------------------------------------------------------------------------
+
+    def _send(self, msg) -> None:
+        self.link.send(msg.pack(self.mav))
+
+    def sensor_messages(self, t_s: float) -> list:
+        """The MAVLink messages for the frame at t_s (the world already advanced), in send order."""
+        st = self.world.state
+        t_us = int(round(t_s * 1e6))
+        imu = self.sensors.imu(st)
+        mag = self.sensors.mag_gauss(st)
+        air = self.sensors.air_data(st)
+        msgs = [self.mav.hil_sensor_encode(
+            t_us, *imu.accel_body_mps2, *imu.gyro_radps, *mag,
+            air.abs_pressure_pa / 100.0, air.diff_pressure_pa / 100.0, air.pressure_alt_m, air.temperature_degc,
+            ALL_FIELDS, 0)]
+        if t_s + 1e-9 >= self._next_gps_s:
+            while self._next_gps_s <= t_s + 1e-9:
+                self._next_gps_s += self.gps_period_s
+            fix = self.sensors.gps(st, t_s)
+            vn, ve, vd = fix.vel_ned_mps
+            msgs.append(self.mav.hil_gps_encode(
+                t_us, 3, int(round(fix.lat_deg * 1e7)), int(round(fix.lon_deg * 1e7)), int(round(fix.alt_m * 1000)),
+                _clip_int(fix.eph_m * 100, 0, 65534), _clip_int(fix.epv_m * 100, 0, 65534),
+                _clip_int(fix.groundspeed_mps * 100, 0, 65534), _clip_int(vn * 100, -32767, 32767),
+                _clip_int(ve * 100, -32767, 32767), _clip_int(vd * 100, -32767, 32767),
+                _clip_int(math.degrees(fix.cog_rad) * 100, 0, 35999), fix.satellites, 0, 0))
+            self.stats.gps += 1
+        if self.truth_period_s is not None and t_s + 1e-9 >= self._next_truth_s:
+            self._next_truth_s = t_s + self.truth_period_s
+            msgs.append(self._ground_truth(st, t_us))
+            self.stats.ground_truth += 1
+        if t_s + 1e-9 >= self._next_1hz_s:
+            self._next_1hz_s = t_s + 1.0
+            msgs.append(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GENERIC, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                  mavlink2.MAV_STATE_ACTIVE))
+            msgs.append(self.mav.system_time_encode(UNIX_EPOCH_BASE_S * 1_000_000 + t_us, int(t_us // 1000) & 0xFFFFFFFF))
+        return msgs
+
+    def _ground_truth(self, st, t_us: int):
+        q = quaternion_from_euler(st.roll_rad, st.pitch_rad, st.yaw_rad)
+        vn, ve, vd = st.vel_ned_mps
+        ias = st.airspeed_mps * math.sqrt(st.air_density_kgpm3 / 1.225)
+        ax, ay, az = (a / 9.80665 * 1000.0 for a in st.accel_body_mps2)  # mG
+        return self.mav.hil_state_quaternion_encode(
+            t_us, q, st.p_radps, st.q_radps, st.r_radps, int(round(st.lat_deg * 1e7)), int(round(st.lon_deg * 1e7)),
+            int(round(st.alt_m * 1000)), _clip_int(vn * 100, -32767, 32767), _clip_int(ve * 100, -32767, 32767),
+            _clip_int(vd * 100, -32767, 32767), _clip_int(ias * 100, 0, 65535), _clip_int(st.airspeed_mps * 100, 0, 65535),
+            _clip_int(ax, -32767, 32767), _clip_int(ay, -32767, 32767), _clip_int(az, -32767, 32767))
+
+    def _handle(self, msg, waiting_for_us: int) -> bool:
+        """Process one incoming message; True if it is the controls answer for `waiting_for_us`."""
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.stats.bad_mavlink += 1
+            if self.stats.bad_mavlink <= self.MAX_LOGGED:
+                log.warning("PX4 bridge: ignored bad MAVLink data (%s)", getattr(msg, "reason", "?"))
+            return False
+        if mtype == "HIL_ACTUATOR_CONTROLS":
+            self.stats.controls += 1
+            lockstep_peer = bool(msg.flags & LOCKSTEP_FLAG)
+            if self.lockstep and lockstep_peer and msg.time_usec < waiting_for_us:
+                self.stats.stale_controls += 1
+                return False
+            armed = bool(msg.mode & ARMED_FLAG)
+            self.stats.armed = armed
+            demand = self.mapping.demand(msg.controls)
+            if demand is None:
+                self.stats.bad_controls += 1
+                if self.stats.bad_controls <= self.MAX_LOGGED or self.stats.bad_controls % 1000 == 0:
+                    log.warning("PX4 bridge: HIL_ACTUATOR_CONTROLS at t=%d us has non-finite mapped controls %s; "
+                                "throttle 0, surfaces neutral (%d so far)", msg.time_usec,
+                                list(msg.controls[:self.mapping.max_channel]), self.stats.bad_controls)
+                demand = SAFE
+            elif not armed:
+                demand = Demand(demand.left_elevon, demand.right_elevon, 0.0)
+            self.demand = demand
+            self._got_controls = True
+            self._last_controls_t_us = msg.time_usec
+            return True
+        if mtype == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            if int(msg.param1) == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
+                us = msg.param2
+                self.truth_period_s = None if us < 0 else (us / 1e6 if us > 0 else 1.0 / 50.0)
+            self._send(self.mav.command_ack_encode(msg.command, mavlink2.MAV_RESULT_ACCEPTED, 0, 0,
+                                                   msg.get_srcSystem(), msg.get_srcComponent()))
+            self.stats.commands_acked += 1
+        return False
+
+    def _receive(self, timeout_s: float, waiting_for_us: int) -> bool:
+        """Read what arrives within timeout_s; True once the awaited controls are in."""
+        data = self.link.recv(timeout_s)
+        got = False
+        if data:
+            t0 = time.perf_counter_ns()
+            for msg in self.rx.parse_buffer(data) or ():
+                got = self._handle(msg, waiting_for_us) or got
+            self.stats.total_ns += time.perf_counter_ns() - t0
+        return got
+
+    # --- the loop -----------------------------------------------------------------------------
+
+    def step_frame(self) -> None:
+        """Advance one frame, send its sensors, and (in lock-step) wait for PX4's answer."""
+        t0 = time.perf_counter_ns()
+        tw = t0
+        self.world.advance(self.rate_hz, self.demand)
+        self.stats.world_ns += time.perf_counter_ns() - tw
+        t_s = self.world.t_s
+        t_us = int(round(t_s * 1e6))
+        out = b"".join(m.pack(self.mav) for m in self.sensor_messages(t_s))
+        self.link.send(out)
+        self.stats.frames += 1
+        busy = time.perf_counter_ns() - t0
+        tw = time.perf_counter_ns()
+        if self.lockstep and self._got_controls:
+            deadline = self.clock() + self.timeout_s
+            while not self._receive(max(deadline - self.clock(), 0.0), t_us):
+                if self.clock() >= deadline:
+                    raise BridgeError(
+                        f"PX4 sent no HIL_ACTUATOR_CONTROLS for frame {self.stats.frames} (t={t_s:.3f} s) "
+                        f"within {self.timeout_s:g} s on {self.link.describe()}; lock-step stopped - "
+                        f"is PX4 still running?")
+            self.stats.stepped += 1
+        else:
+            # Booting PX4 or HITL: pace at real time, take whatever controls arrived.
+            if self._pace_t0 is None:
+                self._pace_t0 = self.clock() - t_s
+            while True:
+                left = self._pace_t0 + t_s - self.clock()
+                self._receive(max(left, 0.0), t_us)
+                if left <= 0:
+                    break
+        self.stats.wait_ns += time.perf_counter_ns() - tw
+        self.stats.total_ns += busy
+
+    def serve(self, duration_s: float | None = None, max_frames: int | None = None, connect_timeout_s: float = 60.0,
+              on_frame=None) -> Px4BridgeStats:
+        """Wait for PX4, then run frames until duration_s of simulated time or max_frames."""
+        self.link.accept(connect_timeout_s)
+        while True:
+            if duration_s is not None and self.world.t_s >= duration_s:
+                break
+            if max_frames is not None and self.stats.frames >= max_frames:
+                break
+            self.step_frame()
+            if on_frame is not None:
+                on_frame(self.world)
+        return self.stats
