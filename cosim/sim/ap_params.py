@@ -65,7 +65,8 @@ class AutopilotParams:
     ptch_rate_i: float = 0.3             # PTCH_RATE_I
     ptch_rate_imax: float = 0.6          # PTCH_RATE_IMAX
     ptch_rate_max_dps: float = 60.0      # PTCH_RATE_MAX
-    ptch_trim: float = 0.0               # (no ArduPlane name) elevator trim the integrator starts from
+    ptch_trim: float = 0.0               # (no ArduPlane name) Controls.pitch the pitch integrator starts from
+    rll_trim: float = 0.0                # (no ArduPlane name) Controls.roll the roll integrator starts from
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -102,6 +103,7 @@ _SI_RANGES = {
     "rll_rate_imax": (0.0, 1.0), "rll_rate_max_dps": (1.0, 720.0),
     "ptch_tconst_s": (0.05, 2.0), "ptch_rate_ff": (0.0, 5.0), "ptch_rate_p": (0.0, 5.0), "ptch_rate_i": (0.0, 5.0),
     "ptch_rate_imax": (0.0, 1.0), "ptch_rate_max_dps": (1.0, 720.0), "ptch_trim": (-1.0, 1.0),
+    "rll_trim": (-1.0, 1.0),
 }
 
 # ArduPlane name -> (field, scale): ArduPlane value = field value * scale.

@@ -1,0 +1,308 @@
+"""ArduPlane-like autopilot: modes -> L1 bank demand + TECS -> roll/pitch loops -> Controls.
+
+One tick, at RATE_HZ in simulation time (never the wall clock):
+
+    mode.update(ctx)            lateral acceleration (L1) and height demand
+    bank = atan(a / g)          limited to LIM_ROLL_CD             (l1.bank_from_lateral_accel)
+    TECS                        throttle and pitch demand           (tecs.py)
+    roll / pitch rate loops     elevon roll / pitch commands        (attitude.py)
+
+The airspeed floor: TECS never demands less than ARSPD_FBW_MIN * sqrt(n) where
+n = 1/cos(bank) is the load factor (stall speed grows with sqrt(n)), and at low
+speed with the throttle at the stop it gives speed priority (see tecs.py).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from cosim.errors import UserError
+from cosim.sim import l1
+from cosim.sim.airframe import AirframeState, Controls
+from cosim.sim.ap_params import PARAM_TABLE, AutopilotParams, get_param, set_param
+from cosim.sim.attitude import RateLoop, RateLoopGains, coordinated_turn_pitch_rate, scaler
+from cosim.sim.modes import Auto, Mode, NavContext, make_modes
+from cosim.sim.tecs import Tecs, TecsGains
+
+__all__ = ["Autopilot", "AutopilotParams", "Mode", "NavStatus", "ParamView"]
+
+
+@dataclass(frozen=True, slots=True)
+class NavStatus:
+    """What NAV_CONTROLLER_OUTPUT reports, SI units."""
+
+    nav_roll_rad: float
+    nav_pitch_rad: float
+    target_bearing_deg: float      # from the aircraft to the target, 0 = north, clockwise
+    wp_dist_m: float
+    alt_error_m: float             # demanded minus actual height
+    airspeed_error_mps: float      # demanded minus actual airspeed
+    xtrack_error_m: float          # + left of the leg / outside the circle
+
+
+def _finite(name: str, value) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} = {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise UserError(f"{name} = {value!r} is not a finite number")
+    return v
+
+
+class ParamView:
+    """Get/set the autopilot's parameters by ArduPlane name (for PARAM_* messages)."""
+
+    def __init__(self, autopilot: "Autopilot"):
+        self._ap = autopilot
+
+    def names(self) -> list[str]:
+        return list(PARAM_TABLE)
+
+    def __contains__(self, name: str) -> bool:
+        return name in PARAM_TABLE
+
+    def __len__(self) -> int:
+        return len(PARAM_TABLE)
+
+    def __getitem__(self, name: str) -> float:
+        return get_param(self._ap.params_si, name)
+
+    def __setitem__(self, name: str, value: float) -> None:
+        self._ap.set_params(set_param(self._ap.params_si, name, value))
+
+    def get(self, name: str, default: float | None = None) -> float | None:
+        return self[name] if name in PARAM_TABLE else default
+
+    def set(self, name: str, value: float) -> float:
+        """Set and return the value now in force (ArduPlane units)."""
+        self[name] = value
+        return self[name]
+
+    def items(self) -> list[tuple[str, float]]:
+        return [(n, self[n]) for n in PARAM_TABLE]
+
+
+class Autopilot:
+    """ArduPlane-like autopilot. Call `update(state, dt_s)` at RATE_HZ; it returns Controls."""
+
+    RATE_HZ = 60
+
+    def __init__(self, params: AutopilotParams, home_en: tuple[float, float], home_up_m: float,
+                 mode: Mode = Mode.LOITER):
+        if not isinstance(params, AutopilotParams):
+            raise UserError(f"autopilot params must be AutopilotParams, got {type(params).__name__}")
+        he = _finite("home east_m", home_en[0])
+        hn = _finite("home north_m", home_en[1])
+        hu = _finite("home_up_m", home_up_m)
+        self._ctx = NavContext(params=params, home_e=he, home_n=hn, home_up=hu, up_dem_m=hu)
+        self._modes = make_modes()
+        self._mode = self._modes[Mode.LOITER]
+        self._pending: Mode | None = Mode(mode)
+        if self._pending not in self._modes:
+            raise UserError(f"autopilot start mode {mode!r} is not supported")
+        self._airspeed_dem_mps = params.trim_airspeed_mps
+        self._bank_dem_rad = 0.0
+        self._tecs = Tecs(TecsGains())
+        self._roll = RateLoop(RateLoopGains(1, 0, 0, 0, 0, 1), integ=params.rll_trim)
+        self._pitch = RateLoop(RateLoopGains(1, 0, 0, 0, 0, 1), integ=params.ptch_trim)
+        self._airspeed_mps = params.trim_airspeed_mps
+        self.set_params(params)
+        self.params = ParamView(self)
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def params_si(self) -> AutopilotParams:
+        return self._ctx.params
+
+    def set_params(self, params: AutopilotParams) -> None:
+        """Replace all parameters; the controllers keep their integrators."""
+        self._ctx.params = params
+        p = params
+        self._tecs.gains = TecsGains(
+            time_const_s=p.tecs_time_const_s, thr_damp=p.tecs_thr_damp, ptch_damp=p.tecs_ptch_damp,
+            integ_gain=p.tecs_integ_gain, climb_max_mps=p.tecs_climb_max_mps, sink_min_mps=p.tecs_sink_min_mps,
+            sink_max_mps=p.tecs_sink_max_mps, spd_weight=p.tecs_spd_weight, rll2thr=p.tecs_rll2thr,
+            pitch_max_rad=math.radians(p.pitch_max_deg), pitch_min_rad=math.radians(p.pitch_min_deg),
+            thr_min=p.thr_min_pct / 100.0, thr_max=p.thr_max_pct / 100.0, thr_trim=p.trim_throttle_pct / 100.0)
+        self._roll.gains = RateLoopGains(p.rll_tconst_s, p.rll_rate_ff, p.rll_rate_p, p.rll_rate_i,
+                                         p.rll_rate_imax, math.radians(p.rll_rate_max_dps))
+        self._pitch.gains = RateLoopGains(p.ptch_tconst_s, p.ptch_rate_ff, p.ptch_rate_p, p.ptch_rate_i,
+                                          p.ptch_rate_imax, math.radians(p.ptch_rate_max_dps))
+        self._bank_limit_rad = math.radians(p.bank_limit_deg)
+        self._airspeed_dem_mps = min(max(self._airspeed_dem_mps, p.airspeed_min_mps), p.airspeed_max_mps)
+
+    # ------------------------------------------------------------------ commands
+    def set_mode(self, mode: Mode | int) -> bool:
+        """Switch mode (ArduPlane number). False if unknown or refused (AUTO without a mission)."""
+        try:
+            mode = Mode(int(mode))
+        except (TypeError, ValueError):
+            return False
+        if mode not in self._modes:
+            return False
+        if mode == Mode.AUTO and not self._ctx.mission:
+            return False
+        if self._pending is not None:
+            self._pending = mode          # no state yet: enter on the first update
+            return True
+        return self._enter(mode)
+
+    def _enter(self, mode: Mode) -> bool:
+        new = self._modes[mode]
+        if not new.enter(self._ctx):
+            return False
+        self._mode = new
+        return True
+
+    def guided(self, center_en, radius_m: float, clockwise: bool = True, up_m: float | None = None) -> None:
+        """Circle `center_en` (east, north m) at `radius_m` (> 0) and switch to GUIDED (DO_REPOSITION)."""
+        ce = _finite("guided centre east_m", center_en[0])
+        cn = _finite("guided centre north_m", center_en[1])
+        r = _finite("guided radius_m", radius_m)
+        if r <= 0.0:
+            raise UserError(f"guided radius_m = {radius_m!r} must be > 0")
+        if up_m is not None:
+            up_m = _finite("guided up_m", up_m)
+            if up_m <= 0.0:
+                raise UserError(f"guided up_m = {up_m!r} must be above the ground (> 0)")
+        ctx = self._ctx
+        ctx.guided_e, ctx.guided_n, ctx.guided_radius_m = ce, cn, r
+        ctx.guided_direction = 1 if clockwise else -1
+        ctx.guided_up_m = up_m
+        if self._mode.number == Mode.GUIDED and self._pending is None:
+            self._mode.enter(ctx)
+        else:
+            self.set_mode(Mode.GUIDED)
+
+    def set_target_altitude(self, up_m: float) -> None:
+        """New height demand (m above ground) for the current mode (SET_POSITION_TARGET on Plane)."""
+        up_m = _finite("target up_m", up_m)
+        if up_m <= 0.0:
+            raise UserError(f"target up_m = {up_m!r} must be above the ground (> 0)")
+        self._ctx.up_dem_m = up_m
+        if self._mode.number == Mode.GUIDED:
+            self._ctx.guided_up_m = up_m
+
+    def set_mission(self, waypoints) -> None:
+        """Waypoints [(east_m, north_m, up_m), ...] for AUTO; restarts the mission at the first."""
+        wps = []
+        for i, wp in enumerate(waypoints):
+            if len(wp) != 3:
+                raise UserError(f"mission waypoint {i} = {wp!r} must be (east_m, north_m, up_m)")
+            e, n, u = (_finite(f"mission waypoint {i} {k}", v) for k, v in zip(("east_m", "north_m", "up_m"), wp))
+            if u <= 0.0:
+                raise UserError(f"mission waypoint {i} up_m = {u!r} must be above the ground (> 0)")
+            wps.append((e, n, u))
+        if not wps:
+            raise UserError("mission has no waypoints")
+        ctx = self._ctx
+        ctx.mission = wps
+        ctx.mission_index = 0
+        ctx.mission_done = False
+        if self._mode.number == Mode.AUTO and self._pending is None:
+            mode = self._mode
+            assert isinstance(mode, Auto)
+            mode.restart(ctx)
+
+    def set_airspeed(self, airspeed_mps: float) -> None:
+        """Airspeed demand (DO_CHANGE_SPEED), clamped into [ARSPD_FBW_MIN, ARSPD_FBW_MAX]."""
+        v = _finite("airspeed_mps", airspeed_mps)
+        if v <= 0.0:
+            raise UserError(f"airspeed_mps = {airspeed_mps!r} must be > 0")
+        p = self._ctx.params
+        self._airspeed_dem_mps = min(max(v, p.airspeed_min_mps), p.airspeed_max_mps)
+
+    # ------------------------------------------------------------------ status
+    @property
+    def mode(self) -> Mode:
+        return self._pending if self._pending is not None else self._mode.number
+
+    @property
+    def target_en(self) -> tuple[float, float]:
+        return (self._ctx.target_e, self._ctx.target_n)
+
+    @property
+    def loiter_radius_m(self) -> float:
+        """Radius of the circle being flown (0 on a straight leg)."""
+        return self._ctx.loiter_radius_m
+
+    @property
+    def loiter_clockwise(self) -> bool:
+        return self._ctx.loiter_direction > 0
+
+    @property
+    def mission_index(self) -> int:
+        return self._ctx.mission_index
+
+    @property
+    def mission_done(self) -> bool:
+        return self._ctx.mission_done
+
+    @property
+    def mission(self) -> list[tuple[float, float, float]]:
+        return list(self._ctx.mission)
+
+    @property
+    def airspeed_dem_mps(self) -> float:
+        return self._airspeed_dem_mps
+
+    @property
+    def up_dem_m(self) -> float:
+        return self._ctx.up_dem_m
+
+    @property
+    def home_en(self) -> tuple[float, float]:
+        return (self._ctx.home_e, self._ctx.home_n)
+
+    @property
+    def nav_status(self) -> NavStatus:
+        c = self._ctx
+        d_e, d_n = c.target_e - c.east_m, c.target_n - c.north_m
+        return NavStatus(
+            nav_roll_rad=self._bank_dem_rad, nav_pitch_rad=self._tecs.pitch_dem_rad,
+            target_bearing_deg=math.degrees(math.atan2(d_e, d_n)) % 360.0, wp_dist_m=math.hypot(d_e, d_n),
+            alt_error_m=c.up_dem_m - c.up_m, airspeed_error_mps=self._airspeed_dem_mps - self._airspeed_mps,
+            xtrack_error_m=c.crosstrack_m)
+
+    # ------------------------------------------------------------------ the tick
+    def update(self, state: AirframeState, dt_s: float) -> Controls:
+        """One autopilot tick: state (SI) -> elevon/throttle Controls. dt_s: time since the last tick."""
+        return self.update_values(
+            state.east_m, state.north_m, state.up_m, state.vel_ned_mps[1], state.vel_ned_mps[0],
+            state.climb_rate_mps, state.yaw_rad, state.roll_rad, state.pitch_rad, state.p_radps,
+            state.q_radps, state.airspeed_mps, state.accel_body_mps2[0], dt_s)
+
+    def update_values(self, east_m: float, north_m: float, up_m: float, vel_e_mps: float, vel_n_mps: float,
+                      climb_rate_mps: float, yaw_rad: float, roll_rad: float, pitch_rad: float,
+                      p_radps: float, q_radps: float, airspeed_mps: float, accel_x_mps2: float,
+                      dt_s: float) -> Controls:
+        """`update` from the fields it needs (lets the Vehicle skip building a full AirframeState)."""
+        c = self._ctx
+        c.east_m, c.north_m, c.up_m = east_m, north_m, up_m
+        c.vel_e_mps, c.vel_n_mps, c.yaw_rad = vel_e_mps, vel_n_mps, yaw_rad
+        self._airspeed_mps = airspeed_mps
+        if self._pending is not None:
+            mode, self._pending = self._pending, None
+            c.up_dem_m = up_m
+            if not self._enter(mode):
+                self._enter(Mode.LOITER)
+        # --- navigation: lateral acceleration -> bank demand ---
+        self._mode.update(c)
+        p = c.params
+        bank = l1.bank_from_lateral_accel(c.lat_accel_mps2, self._bank_limit_rad, pitch_rad)
+        self._bank_dem_rad = bank
+        # --- energy: throttle and pitch demand ---
+        # Stall speed grows with sqrt(load factor): raise the floor in turns.
+        load = 1.0 / max(math.cos(roll_rad), 0.3)
+        v_min = p.airspeed_min_mps * math.sqrt(load)
+        tecs = self._tecs
+        tecs.update(dt_s, up_m, climb_rate_mps, airspeed_mps, accel_x_mps2, pitch_rad, roll_rad,
+                    c.up_dem_m, self._airspeed_dem_mps, v_min, p.airspeed_max_mps)
+        # --- attitude loops ---
+        s = scaler(airspeed_mps, p.scaling_speed_mps)
+        roll_cmd = self._roll.update(bank - roll_rad, 0.0, p_radps, s, dt_s)
+        pitch_cmd = self._pitch.update(tecs.pitch_dem_rad - pitch_rad,
+                                       coordinated_turn_pitch_rate(roll_rad, airspeed_mps), q_radps, s, dt_s)
+        return Controls(roll=roll_cmd, pitch=pitch_cmd, throttle=tecs.throttle)

@@ -1,0 +1,76 @@
+"""TECS on a point-mass longitudinal aircraft: it must reach height and speed steps.
+
+Point mass per unit mass: Vdot = (T - D) - g sin(gamma), hdot = V sin(gamma),
+T = thr * T_max, D = k V^2; the flight-path angle follows (pitch - alpha_trim)
+with a 0.5 s lag (the attitude loop and the lift build-up). The model's trim
+throttle (0.25) differs from TECS's guess (0.45), so the integrator must find it.
+"""
+
+import math
+
+import pytest
+
+from cosim.sim.tecs import GRAVITY_MPS2 as G
+from cosim.sim.tecs import Tecs, TecsGains, speed_weights
+
+T_MAX = 6.0          # m/s^2 at full throttle
+K_DRAG = 0.006       # D = k V^2: 1.5 m/s^2 at 15.8 m/s -> trim throttle 0.25
+ALPHA_TRIM = math.radians(3.0)
+
+
+def fly(tecs, up_dem_m, v_dem_mps, t_s, up_m=100.0, v_mps=15.8, dt_s=1 / 60):
+    gamma = 0.0
+    pitch = ALPHA_TRIM
+    hist = []
+    for _ in range(int(t_s / dt_s)):
+        thrust = tecs.throttle * T_MAX
+        vdot = thrust - K_DRAG * v_mps * v_mps - G * math.sin(gamma)
+        accel_x = vdot + G * math.sin(pitch)   # what an accelerometer along body x reads
+        tecs.update(dt_s, up_m, v_mps * math.sin(gamma), v_mps, accel_x, pitch, 0.0,
+                    up_dem_m, v_dem_mps, 12.0, 25.0)
+        pitch += (tecs.pitch_dem_rad - pitch) * dt_s / 0.2
+        gamma += (pitch - ALPHA_TRIM - gamma) * dt_s / 0.5
+        v_mps += vdot * dt_s
+        up_m += v_mps * math.sin(gamma) * dt_s
+        hist.append((up_m, v_mps, tecs.throttle))
+    return hist
+
+
+def test_speed_weights_give_speed_priority_when_underspeed():
+    assert speed_weights(1.0, False) == (1.0, 1.0)
+    assert speed_weights(0.0, False) == (1.0, 0.0)
+    assert speed_weights(1.0, True) == (0.0, 1.0)
+
+
+def test_holds_height_and_speed_and_finds_the_trim_throttle():
+    tecs = Tecs(TecsGains())
+    hist = fly(tecs, 100.0, 15.8, 120.0)
+    late = hist[-1800:]  # last 30 s
+    assert max(abs(h - 100.0) for h, _, _ in late) < 0.5
+    assert max(abs(v - 15.8) for _, v, _ in late) < 0.2
+    assert sum(t for _, _, t in late) / len(late) == pytest.approx(0.25, abs=0.02)
+
+
+def test_climbs_20_m_without_losing_speed():
+    tecs = Tecs(TecsGains())
+    fly(tecs, 100.0, 15.8, 60.0)
+    hist = fly(tecs, 120.0, 15.8, 60.0)
+    assert abs(hist[-1][0] - 120.0) < 1.0
+    assert min(v for _, v, _ in hist) > 14.5
+    # Climb limited to about TECS_CLMB_MAX: 20 m cannot take less than 5 s.
+    t_reach = next(i for i, (h, _, _) in enumerate(hist) if h > 119.0) / 60.0
+    assert t_reach > 5.0
+
+
+def test_speeds_up_at_constant_height():
+    tecs = Tecs(TecsGains())
+    fly(tecs, 100.0, 15.8, 60.0)
+    hist = fly(tecs, 100.0, 20.0, 60.0)
+    assert abs(hist[-1][1] - 20.0) < 0.3
+    assert max(abs(h - 100.0) for h, _, _ in hist) < 5.0
+
+
+def test_airspeed_demand_is_clamped_to_the_floor():
+    tecs = Tecs(TecsGains())
+    hist = fly(tecs, 100.0, 5.0, 90.0)   # asked for 5 m/s, floor is 12
+    assert min(v for _, v, _ in hist[-1800:]) > 11.7
