@@ -15,7 +15,9 @@ Flow:
    Measurements heard in transit are added to the GP but trigger nothing.
 3. The estimate is the argmax of the posterior mean over the candidates and the
    observed points; a device is located when its last k_stable estimates stay
-   within delta_m (stop_rule.py). A search budget ends everything.
+   within delta_m (stop_rule.py) and EI's next point lies within exploit_radius_m
+   of the estimate - the paper's "final phase is an exploitation phase". A search
+   budget ends everything.
 
 Additions beyond the paper, each named by a parameter:
 - wait_timeout_s: if no frame arrives for that long after reaching a loiter point,
@@ -24,6 +26,9 @@ Additions beyond the paper, each named by a parameter:
 - n_local_candidates: extra candidates near the current estimate sharpen the
   argmax beyond the ~50 m spacing of 350 random points (set 0 for the paper's).
 - min_measurements_to_stop: a device is not declared located on fewer points.
+- exploit_radius_m: the stop rule also asks that EI exploit the estimate. Without
+  it a device heard only from afar keeps its estimate pinned at the best point
+  flown (estimates "stable" 300 m off) while the drone serves other devices.
 
 Several devices: one GP per MAC (always). multi="single": one target (the first
 allowed MAC, else the MAC heard most often when the search starts). "sequential":
@@ -67,8 +72,8 @@ class PlannerParams:
     sigma_noise: float = 4.47
     sigma_f: float = 3.32
     prior_mean_dbm: float | None = None
-    delta_m: float = 25.0
-    k_stable: int = 4
+    delta_m: float = 20.0
+    k_stable: int = 6
     min_measurements_to_stop: int = 10
     loiter_radius_m: float = 60.0
     reach_margin_m: float = 20.0
@@ -82,6 +87,7 @@ class PlannerParams:
     n_local_candidates: int = 64
     local_radius_m: float = 100.0
     wait_timeout_s: float = 90.0
+    exploit_radius_m: float = 60.0
     outside_margin_m: float = 200.0
 
     def __post_init__(self):
@@ -89,7 +95,7 @@ class PlannerParams:
             raise UserError(f"planner.{key} {why}, got {getattr(self, key)!r}")
 
         for key in ("lengthscale", "sigma_noise", "sigma_f", "delta_m", "loiter_radius_m", "budget_s",
-                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s"):
+                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s", "exploit_radius_m"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
@@ -140,7 +146,9 @@ class Estimate:
 @dataclass
 class _Device:
     gp: GaussianProcess
-    history: list[tuple[float, float]] = field(default_factory=list)  # estimates for the stop rule
+    history: list[tuple[float, float]] = field(default_factory=list)  # every estimate from new data
+    streak: list[tuple[float, float]] = field(default_factory=list)  # estimates while EI exploits them
+    streak_n: int = -1
     n_at_last_estimate: int = 0
     n_at_last_fit: int = 0
     located: bool = False
@@ -347,16 +355,56 @@ class Planner:
         else:
             i = int(np.argmax(mean))
             e, n, peak = cands[i, 0], cands[i, 1], mean[i]
-        new_data = dev.gp.n > dev.n_at_last_estimate
-        if new_data:  # only estimates from new data count towards the stop rule
+        if dev.gp.n > dev.n_at_last_estimate:  # only estimates from new data count towards the stop rule
             dev.history.append((float(e), float(n)))
             dev.n_at_last_estimate = dev.gp.n
-        p = self.params
-        if (not dev.located and dev.gp.n >= p.min_measurements_to_stop
-                and is_stable(np.array(dev.history), p.k_stable, p.delta_m)):
-            dev.located = True
-        if new_data or mac not in self.estimates or dev.located != self.estimates[mac].converged:
-            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, dev.located, float(peak))
+            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, False, float(peak))
+        elif mac not in self.estimates:
+            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, False, float(peak))
+
+    def _exploits(self, mac: str, choice: np.ndarray) -> bool:
+        est = self.estimates[mac]
+        return bool(np.hypot(choice[0] - est.east_m, choice[1] - est.north_m) <= self.params.exploit_radius_m)
+
+    def _check_located(self, mac: str, choice: np.ndarray, active: list[str]) -> bool:
+        """Stop rule: EI exploits the estimate (next point within exploit_radius_m of it) at
+        k_stable successive decisions with new data, those estimates within delta_m, enough data.
+
+        "Successive" skips decisions that exploit another active device ("max"): only
+        exploration (a point near no active device's estimate) breaks the streak."""
+        dev, p = self._devices[mac], self.params
+        est = self.estimates[mac]
+        if dev.located:
+            return False
+        if not self._exploits(mac, choice):
+            if not any(self._exploits(m, choice) for m in active):
+                dev.streak.clear()  # exploring: the search is not in its final phase
+            return False
+        if dev.streak_n != dev.gp.n:  # one entry per decision with new data
+            dev.streak.append((est.east_m, est.north_m))
+            dev.streak_n = dev.gp.n
+        if dev.gp.n < p.min_measurements_to_stop or not is_stable(np.array(dev.streak), p.k_stable, p.delta_m):
+            return False
+        dev.located = True
+        self.estimates[mac] = Estimate(est.t_s, est.east_m, est.north_m, est.n_measurements, True, est.peak_rssi_dbm)
+        return True
+
+    def _ei_choice(self, active: list[str], posts: dict, cands: np.ndarray, timeout: bool) -> np.ndarray:
+        """EI argmax (2,) over the candidates; aggregated with max over the active devices."""
+        means, stds, best = [], [], -np.inf
+        for mac in active:
+            dev, (mean, var) = self._devices[mac], posts[mac]
+            c = dev.gp.centre_dbm
+            means.append(mean - c)
+            stds.append(np.sqrt(var))
+            best = max(best, float(dev.gp.mean_at_data().max()) - c)  # mu+ over observed points
+        mu, sd = (means[0], stds[0]) if len(active) == 1 else acq.aggregate_max(means, stds)
+        ei = acq.expected_improvement(mu, sd, best)
+        if timeout and self._center is not None:
+            # Silence at this point is information the GP cannot take: look elsewhere.
+            far = np.hypot(cands[:, 0] - self._center[0], cands[:, 1] - self._center[1]) > 2 * self.params.loiter_radius_m
+            ei = np.where(far, ei, -1.0)
+        return cands[int(np.argmax(ei))]
 
     def _circle(self, t_s: float, center, reason: str, mac: str | None) -> Decision:
         c = (float(center[0]), float(center[1]))
@@ -370,41 +418,28 @@ class Planner:
         return d
 
     def _decide_now(self, t_s: float, timeout: bool) -> Decision:
-        active = self._active()
-        if not active:
+        # Loops only when a device was just located: the next target is served at once.
+        for _ in range(len(self._devices) + 1):
+            active = self._active()
+            if not active:
+                break
+            cands = self._candidates(active)
+            posts = {}
+            for mac in active:
+                dev = self._devices[mac]
+                self._maybe_refit(dev)
+                posts[mac] = dev.gp.posterior(cands)
+                self._update_estimate(mac, t_s, cands, posts[mac].mean)
+            choice = self._ei_choice(active, posts, cands, timeout)
+            located = [m for m in active if self._check_located(m, choice, active)]
+            if not located:
+                mac = active[0] if self.params.multi != "max" else None
+                return self._circle(t_s, choice, "timeout" if timeout else "ei", mac)
             if self._all_located():
                 return self._finish(t_s, "converged")
-            return self._explore(t_s)
-        cands = self._candidates(active)
-        posts = {}
-        for mac in active:
-            dev = self._devices[mac]
-            self._maybe_refit(dev)
-            mean, var = dev.gp.posterior(cands)
-            posts[mac] = (mean, var)
-            self._update_estimate(mac, t_s, cands, mean)
         if self._all_located():
             return self._finish(t_s, "converged")
-        # Drop devices just located; "single"/"sequential" moves to the next target.
-        still = [m for m in active if not self._devices[m].located]
-        if not still:
-            return self._decide_now(t_s, False) if self._open() else self._explore(t_s)
-        means, stds, best = [], [], -np.inf
-        for mac in still:
-            dev, (mean, var) = self._devices[mac], posts[mac]
-            c = dev.gp.centre_dbm
-            means.append(mean - c)
-            stds.append(np.sqrt(var))
-            best = max(best, float(dev.gp.mean_at_data().max()) - c)  # mu+ over observed points
-        mu, sd = (means[0], stds[0]) if len(still) == 1 else acq.aggregate_max(means, stds)
-        ei = acq.expected_improvement(mu, sd, best)
-        if timeout and self._center is not None:
-            # Silence at this point is information the GP cannot take: look elsewhere.
-            far = np.hypot(cands[:, 0] - self._center[0], cands[:, 1] - self._center[1]) > 2 * self.params.loiter_radius_m
-            ei = np.where(far, ei, -1.0)
-        i = int(np.argmax(ei))
-        mac = still[0] if self.params.multi != "max" else None
-        return self._circle(t_s, cands[i], "timeout" if timeout else "ei", mac)
+        return self._explore(t_s)
 
     def _explore(self, t_s: float) -> Decision:
         """No usable data: go to the candidate farthest from everywhere flown so far."""

@@ -2,9 +2,12 @@
 same neighbourhood of radius delta ("Practical Issues").
 
 We read "the same neighbourhood" as: the last K estimates all lie within delta of
-their centroid. Defaults K = 4, delta = 25 m (the paper gives no numbers; 25 m is
-half the paper's mean 5-minute error and about the candidate spacing of 350
-random points in 1 km^2, so a stable estimate cannot be a one-candidate wobble).
+their centroid. The paper gives no numbers. Defaults (PlannerParams) K = 6,
+delta = 20 m, chosen on the test world of tests/test_planner.py (1 km^2, 40
+seeds; see docs/benchmarks.d/locator.md): K=4/25 m stops at ~5.3 min with mean
+error 59 m and 5 runs over 100 m; K=6/20 m stops at ~7 min with mean 35 m, none
+over 80 m; K=8/20 m at ~9 min with 27 m. Estimates only count when new data
+arrived, and the planner also asks that EI exploit the estimate (planner.py).
 """
 
 from __future__ import annotations
