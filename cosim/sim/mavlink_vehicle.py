@@ -108,7 +108,16 @@ class MavlinkVehicle:
             raise ValueError("MavlinkVehicle needs gps_rng (a numpy Generator seeded from the scenario seed)")
         self.vehicle = vehicle
         self.autopilot = vehicle.autopilot
-        self.origin = origin if origin is not None else vehicle.origin
+        if origin is None:
+            origin = getattr(vehicle, "origin", None) or vehicle.airframe.origin
+        self.origin = origin
+        # Metres -> degrees for the small (< tens of m) sensor errors added to the true
+        # lat/lon JSBSim reports: scale factors from geo.py at the origin (the full
+        # conversion costs ~80 us a call; this is exact to ~1e-6 of the offset).
+        lat1, _, _ = origin.to_geodetic(0.0, 1000.0, 0.0)
+        _, lon1, _ = origin.to_geodetic(1000.0, 0.0, 0.0)
+        self._deg_per_m_n = (lat1 - origin.lat_deg) / 1000.0
+        self._deg_per_m_e = (lon1 - origin.lon_deg) / 1000.0
         self.transport = transport
         self._mav = mavlink2.MAVLink(_Sink(self), srcSystem=SYSID, srcComponent=COMPID)
         self._mav.robust_parsing = True
@@ -121,6 +130,8 @@ class MavlinkVehicle:
         self.home_up_m = 0.0  # home is on the ground (flat terrain at up = 0)
         self._intervals_s: dict[str, float] = {}
         self._next_s: dict[str, float] = {}
+        self._next_any_s = 0.0
+        self._fix_latlon_e7 = (0, 0)
         for name, hz in {**DEFAULT_RATES_HZ, **(rates_hz or {})}.items():
             self._set_rate(name, hz, 0.0)
         self._next_heartbeat_s = 0.0
@@ -171,17 +182,19 @@ class MavlinkVehicle:
         if self.gps.due(t_s):
             s = self._st()
             self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
+            self._fix_latlon_e7 = self._offset_latlon_e7(s, self._fix.east_m - s.east_m, self._fix.north_m - s.north_m)
         if t_s + 1e-9 >= self._next_heartbeat_s:
             self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S, t_s)
             self._send_heartbeat()
         if self._send_home:
             self._send_home = False
             self._send_named("HOME_POSITION")
-        for name, due_s in self._next_s.items():
-            if t_s + 1e-9 >= due_s:
-                interval = self._intervals_s[name]
-                self._next_s[name] = max(due_s + interval, t_s)
-                self._send_named(name)
+        if t_s + 1e-9 >= self._next_any_s:
+            for name, due_s in self._next_s.items():
+                if t_s + 1e-9 >= due_s:
+                    self._next_s[name] = max(due_s + self._intervals_s[name], t_s)
+                    self._send_named(name)
+            self._next_any_s = min(self._next_s.values(), default=math.inf)
         index = self.autopilot.mission_index
         if index != self._last_mission_index:
             if index > self._last_mission_index and self._mission_items:
@@ -203,6 +216,7 @@ class MavlinkVehicle:
         else:
             self._intervals_s.pop(name, None)
             self._next_s.pop(name, None)
+        self._next_any_s = min(self._next_s.values(), default=math.inf)
 
     def _send_heartbeat(self) -> None:
         mode = int(self.autopilot.mode)
@@ -217,13 +231,19 @@ class MavlinkVehicle:
         lat, lon, alt = self.origin.to_geodetic(east_m, north_m, up_m)
         return int(round(lat * 1e7)), int(round(lon * 1e7)), alt
 
+    def _offset_latlon_e7(self, s, d_east_m: float, d_north_m: float) -> tuple[int, int]:
+        """The true lat/lon of state `s` moved by a small ENU offset (m), in 1e7 degrees."""
+        return (int(round((s.lat_deg + d_north_m * self._deg_per_m_n) * 1e7)),
+                int(round((s.lon_deg + d_east_m * self._deg_per_m_e) * 1e7)))
+
     def _send_named(self, name: str) -> bool:
         """Encode and send one message by name; False if we do not produce it."""
         m = self._mav
         if name == "GLOBAL_POSITION_INT":
             s = self._st()
             e, n, u = self.ekf.estimate(self.vehicle.t_s, s.east_m, s.north_m, s.up_m)
-            lat, lon, alt = self._latlon_e7(e, n, u)
+            lat, lon = self._offset_latlon_e7(s, e - s.east_m, n - s.north_m)
+            alt = self.origin.alt_m + u
             vn, ve, vd = s.vel_ned_mps
             self._send(m.global_position_int_encode(self._boot_ms(), lat, lon, int(round(alt * 1000)),
                                                     int(round((u - self.home_up_m) * 1000)),
@@ -233,7 +253,8 @@ class MavlinkVehicle:
             f = self._fix
             if f is None:
                 return True
-            lat, lon, alt = self._latlon_e7(f.east_m, f.north_m, f.up_m)
+            lat, lon = self._fix_latlon_e7
+            alt = self.origin.alt_m + f.up_m
             vn, ve, _ = f.vel_ned_mps
             cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
             self._send(m.gps_raw_int_encode(int(round(f.t_s * 1e6)), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon,
@@ -262,7 +283,7 @@ class MavlinkVehicle:
             cells = list(b["cells_mv"])[:10]
             cells += [65535] * (10 - len(cells))
             self._send(m.battery_status_encode(0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO,
-                                               32767, cells, b["current_ca"], b["consumed_mah"], b["energy_hj"],
+                                               b["temperature_cdegc"], cells, b["current_ca"], b["consumed_mah"], b["energy_hj"],
                                                b["remaining_pct"]))
         elif name == "WIND":
             wn, we, wd = self._smoothed_wind()
@@ -616,21 +637,13 @@ def _throttle_pct(vehicle) -> int:
 
 
 def _battery_fields(battery) -> dict:
-    """The battery's `mavlink_values()` as MAVLink-scaled integers."""
+    """The battery's `mavlink_values()` (a battery.BatteryReport, already MAVLink-scaled)."""
     r = battery.mavlink_values()
-    get = (lambda k, d=None: r.get(k, d)) if isinstance(r, dict) else (lambda k, d=None: getattr(r, k, d))
-    cells = get("cell_voltages_mv") or get("cells_mv") or ()
-    voltage_mv = get("voltage_mv")
-    if voltage_mv is None:
-        voltage_mv = sum(cells) if cells else 65535
-    energy_hj = get("energy_consumed_hj")
-    if energy_hj is None:
-        wh = get("consumed_wh")
-        energy_hj = -1 if wh is None else int(round(wh * 3600 / 100))
     return {
-        "voltage_mv": min(int(voltage_mv), 65535), "current_ca": int(get("current_ca", -1)),
-        "remaining_pct": int(get("remaining_pct", -1)), "cells_mv": [min(int(c), 65534) for c in cells] or [min(int(voltage_mv), 65534)],
-        "consumed_mah": int(get("consumed_mah", -1)), "energy_hj": int(energy_hj),
+        "voltage_mv": r.voltage_battery_mv, "current_ca": r.current_battery_ca,
+        "remaining_pct": r.battery_remaining_pct, "cells_mv": r.cell_voltages_mv,
+        "consumed_mah": r.current_consumed_mah, "energy_hj": r.energy_consumed_hj,
+        "temperature_cdegc": r.temperature_cdegc,
     }
 
 
