@@ -143,10 +143,12 @@ _WRITTEN = (
     "ic/long-gc-deg",
     "ic/h-sl-ft",
     "ic/terrain-elevation-ft",
-    "ic/vt-fps",
-    "ic/alpha-rad",
-    "ic/beta-rad",
-    "ic/gamma-rad",
+    "ic/vw-mag-fps",
+    "ic/vw-dir-deg",
+    "ic/vn-fps",
+    "ic/ve-fps",
+    "ic/vd-fps",
+    "ic/theta-rad",
     "ic/phi-rad",
     "ic/psi-true-rad",
     "ic/p-rad_sec",
@@ -225,8 +227,12 @@ class Airframe:
 
     RATE_HZ = 120
     DT_S = 1.0 / RATE_HZ
-    WARMUP_SEGMENTS = 10  # propeller/servo spin-up at reset: 10 x 0.1 s, kinematics re-imposed between
-    WARMUP_STEPS = 12
+    # Propeller/servo spin-up at reset: 30 x 1/12 s with the kinematics re-imposed
+    # between segments; the propeller's speed settles with a time constant of
+    # ~0.1 s, so 2.5 s leaves it converged to ~1e-9.
+    WARMUP_SEGMENTS = 30
+    WARMUP_STEPS = 10
+    TRIM_TOL = 1e-3  # max |udot|, |wdot| (m/s^2), |c/2 qdot|, |c/2 pdot| accepted as trimmed
 
     def __init__(self, origin: GeoOrigin, aircraft_dir: str | Path = DEFAULT_AIRCRAFT_DIR, model: str = "ebee"):
         aircraft_dir = Path(aircraft_dir)
@@ -285,11 +291,14 @@ class Airframe:
             raise UserError(f"up_m must be above the ground (> 0), got {up_m!r}")
         alt_m = self.origin.alt_m + float(up_m)
         trim = self.trim_point(airspeed_mps, alt_m)
+        if trim.residual > self.TRIM_TOL:
+            raise UserError(f"airspeed_mps {airspeed_mps!r} cannot be flown level at {float(up_m):g} m: "
+                            f"no trim (the eBee flies between about {self.stall_speed_mps(alt_m):.1f} m/s "
+                            f"and {self.max_level_speed_mps(alt_m):.1f} m/s)")
         lat, lon, _ = self.origin.to_geodetic(float(east_m), float(north_m), float(up_m))
         self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps)
         self.trim = trim
         controls = Controls(trim.roll, trim.pitch, min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / self._supply_v))
-        self._apply_atmosphere(turbulence=False)
         ic = (lat, lon, alt_m, math.radians(float(heading_deg)) % (2 * math.pi), airspeed_mps, trim.alpha_rad)
         self._settle(ic, controls)
         self._apply_atmosphere(turbulence=True)
@@ -305,6 +314,36 @@ class Airframe:
             tp = self._solve_trim(airspeed_mps, alt_m)
             _TRIM_CACHE[key] = tp
         return tp
+
+    def stall_speed_mps(self, alt_m: float) -> float:
+        """Lowest speed with a level trim (trim alpha reaches CLmax), by bisection, +-0.01 m/s."""
+        lo, hi = 6.0, 15.8
+        if self.trim_point(lo, alt_m).residual <= self.TRIM_TOL:
+            return lo
+        while hi - lo > 0.01:
+            mid = round(0.5 * (lo + hi), 3)
+            if self.trim_point(mid, alt_m).residual <= self.TRIM_TOL:
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    def max_level_speed_mps(self, alt_m: float, supply_v: float = MOTOR_MAX_VOLTS) -> float:
+        """Highest level-flight speed at full throttle with the given supply voltage, +-0.01 m/s."""
+        def ok(v):
+            tp = self.trim_point(v, alt_m)
+            return tp.residual <= self.TRIM_TOL and tp.throttle_at_max_volts * MOTOR_MAX_VOLTS <= supply_v
+
+        lo, hi = 15.8, 40.0
+        if not ok(lo):
+            return float("nan")
+        while hi - lo > 0.01:
+            mid = round(0.5 * (lo + hi), 3)
+            if ok(mid):
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
     def set_wind(self, speed_mps: float, from_deg: float, turbulence: str | int = "none", seed: int = 0) -> None:
         """Steady wind (blowing from from_deg, clockwise from north), Dryden turbulence, seed."""
@@ -437,17 +476,27 @@ class Airframe:
         n["atmosphere/turb-type"].set_double_value(float(ttype))
 
     def _set_ic(self, lat, lon, alt_m, psi_rad, airspeed_mps, alpha_rad) -> None:
+        """Initial state: level, wings level, zero sideslip, at airspeed through the mean wind.
+
+        Ground velocity = air velocity along the heading + mean wind. JSBSim's
+        run_ic() copies the IC wind (ic/vw-*) into the atmosphere, so the mean
+        wind is given here too (ic/vw-dir-deg is where it blows to).
+        """
         n = self._nodes
+        wn, we, _ = self._wind
+        w_mps = math.hypot(wn, we)
         n["ic/terrain-elevation-ft"].set_double_value(self.origin.alt_m / FT_M)
         n["ic/lat-geod-deg"].set_double_value(lat)
         n["ic/long-gc-deg"].set_double_value(lon)
         n["ic/h-sl-ft"].set_double_value(alt_m / FT_M)
-        n["ic/psi-true-rad"].set_double_value(psi_rad)
+        n["ic/vw-mag-fps"].set_double_value(w_mps / FT_M)
+        n["ic/vw-dir-deg"].set_double_value(math.degrees(math.atan2(we, wn)) if w_mps > 0.0 else 0.0)
         n["ic/phi-rad"].set_double_value(0.0)
-        n["ic/beta-rad"].set_double_value(0.0)
-        n["ic/vt-fps"].set_double_value(airspeed_mps / FT_M)
-        n["ic/gamma-rad"].set_double_value(0.0)
-        n["ic/alpha-rad"].set_double_value(alpha_rad)
+        n["ic/theta-rad"].set_double_value(alpha_rad)  # level flight: gamma = 0, theta = alpha
+        n["ic/psi-true-rad"].set_double_value(psi_rad)
+        n["ic/vn-fps"].set_double_value((airspeed_mps * math.cos(psi_rad) + wn) / FT_M)
+        n["ic/ve-fps"].set_double_value((airspeed_mps * math.sin(psi_rad) + we) / FT_M)
+        n["ic/vd-fps"].set_double_value(0.0)
         for p in ("ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
             n[p].set_double_value(0.0)
 
@@ -457,11 +506,17 @@ class Airframe:
         JSBSim's run_ic() re-imposes the kinematics but keeps the propeller's
         speed and the servo filters, so short segments of flight between
         run_ic() calls bring them to steady state at (almost) the target speed.
+        It starts from reset_to_initial_conditions() (propeller stopped, filters
+        and turbulence zeroed), so the result never depends on earlier history.
         """
+        self._set_ic(*ic)
+        self._fdm.reset_to_initial_conditions(0)  # also zeroes the FCS commands and the wind: write them after
         self._write_controls(controls)
-        for _ in range(self.WARMUP_SEGMENTS):
-            self._set_ic(*ic)
-            self._fdm.run_ic()
+        self._apply_atmosphere(turbulence=False)
+        for k in range(self.WARMUP_SEGMENTS):
+            if k:
+                self._set_ic(*ic)
+                self._fdm.run_ic()
             for _ in range(self.WARMUP_STEPS):
                 self._run()
         self._set_ic(*ic)

@@ -25,6 +25,8 @@ import bisect
 import math
 from dataclasses import dataclass
 
+from cosim.errors import UserError
+
 # Per-cell open-circuit voltage vs state of charge (typical LiPo shape).
 _SOC = (0.00, 0.03, 0.06, 0.10, 0.15, 0.20, 0.30, 0.40, 0.50, 0.60, 0.70, 0.80, 0.90, 1.00)
 _OCV = (3.30, 3.45, 3.55, 3.62, 3.67, 3.70, 3.74, 3.77, 3.80, 3.84, 3.90, 3.97, 4.07, 4.20)
@@ -64,6 +66,18 @@ def ocv_energy_fraction(soc: float) -> float:
     return e / mean_ocv_per_cell()
 
 
+def _number(name: str, value, positive: bool) -> float:
+    """A finite float >= 0 (> 0 if positive), else UserError naming the battery setting."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"battery {name} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0.0 or (positive and v == 0.0):
+        kind = "positive" if positive else "non-negative"
+        raise UserError(f"battery {name} must be a {kind} finite number, got {value!r}")
+    return v
+
+
 @dataclass(frozen=True, slots=True)
 class BatteryReport:
     """What SYS_STATUS and BATTERY_STATUS carry, in their MAVLink units.
@@ -88,13 +102,13 @@ class Battery:
 
     def __init__(self, capacity_wh: float = 24.0, cells: int = 3, internal_resistance_ohm: float = 0.06,
                  soc: float = 1.0):
-        for name, v in (("capacity_wh", capacity_wh), ("internal_resistance_ohm", internal_resistance_ohm)):
-            if not math.isfinite(float(v)) or float(v) < 0.0 or (name == "capacity_wh" and float(v) == 0.0):
-                raise ValueError(f"battery {name} must be a positive finite number, got {v!r}")
-        if int(cells) != cells or cells < 1:
-            raise ValueError(f"battery cells must be a positive integer, got {cells!r}")
-        if not 0.0 <= float(soc) <= 1.0:
-            raise ValueError(f"battery soc must be in 0..1, got {soc!r}")
+        capacity_wh = _number("capacity_wh", capacity_wh, positive=True)
+        internal_resistance_ohm = _number("internal_resistance_ohm", internal_resistance_ohm, positive=False)
+        soc = _number("soc", soc, positive=False)
+        if isinstance(cells, bool) or not isinstance(cells, int) or cells < 1:
+            raise UserError(f"battery cells must be a positive integer, got {cells!r}")
+        if soc > 1.0:
+            raise UserError(f"battery soc must be in 0..1, got {soc!r}")
         self.capacity_wh = float(capacity_wh)
         self.cells = int(cells)
         self.internal_resistance_ohm = float(internal_resistance_ohm)
