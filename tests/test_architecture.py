@@ -1,6 +1,7 @@
 """The onboard side runs unchanged on the aircraft: it must never import the simulation."""
 
 import ast
+import re
 from pathlib import Path
 
 ONBOARD = Path(__file__).resolve().parents[1] / "cosim" / "onboard"
@@ -34,11 +35,13 @@ def test_the_import_check_sees_a_forbidden_import(tmp_path):
     assert list(_imports(bad)) == ["cosim.sim", "cosim.sim.radio"]
 
 
+WALL_CLOCK = re.compile(r"\b(time\.(time|monotonic|perf_counter)(_ns)?|datetime\.(now|utcnow|today))\(")
+
+
 def test_onboard_never_reads_the_wall_clock():
-    # Only the real-link transport may (its timeouts are real); the logic takes the vehicle's clock.
+    # Only the real-link transport may (a real link's timeouts are real); the logic
+    # takes the vehicle's clock.
     allowed = {"transport.py"}
-    for f in ONBOARD.glob("*.py"):
-        if f.name in allowed:
-            continue
-        mods = set(_imports(f))
-        assert "time" not in mods and "datetime" not in mods, f.name
+    readers = sorted(f.name for f in ONBOARD.glob("*.py") if WALL_CLOCK.search(f.read_text()))
+    assert set(readers) <= allowed, readers
+    assert WALL_CLOCK.search("t0 = time.monotonic()")

@@ -1,0 +1,191 @@
+"""The lock-step co-simulation: the world and the onboard mission joined by MAVLink bytes.
+
+One tick: the vehicle (JSBSim airframe at 120 Hz, autopilot at 60 Hz, battery)
+advances 1/20 s, the simulated ArduPlane endpoint sends what is due and
+handles what arrived, then the onboard mission polls its link. The bytes go
+through an in-memory pipe whose clock is the simulation's, so a run is
+deterministic and far faster than real time. The MAVLink exchange runs at
+20 Hz (a telemetry radio's pace); the physics rate is not lowered.
+
+`run_mission(scenario, out_dir)` flies a whole mission and writes the run
+folder; its summary is the same for the same scenario and seed, byte for byte,
+apart from the wall time and the real-time factor.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.onboard.frames import Frame
+from cosim.onboard.link import Link
+from cosim.onboard.mission import Mission, MissionConfig
+from cosim.onboard.mission_logs import MissionLogs
+from cosim.onboard.planner import Area, PlannerParams
+from cosim.onboard.tlog import TlogWriter
+from cosim.onboard.transport import memory_pipe
+from cosim.scenario import Scenario
+from cosim.world import World
+
+AIRFRAME_STEPS_PER_TICK = 6  # 6 / 120 Hz = one 20 Hz MAVLink tick
+HEAR_PERIOD_S = 0.5  # the simulated sniffer hands over what it heard at this pace
+ERROR_STEP_S = 10.0
+
+
+class WorldFrames:
+    """The onboard FrameSource of a co-simulation: what the simulated sniffer heard."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self._next_s = 0.0
+
+    def frames_until(self, t_s: float) -> list[Frame]:
+        if t_s < self._next_s:
+            return []
+        self._next_s = t_s + HEAR_PERIOD_S
+        return self.world.hear(t_s)
+
+
+def planner_params(scenario: Scenario) -> PlannerParams:
+    p = scenario.planner
+    kwargs = dict(n_init=p.n_init, n_candidates=p.n_candidates, delta_m=p.delta_m, k_stable=p.k_stable,
+                  loiter_radius_m=scenario.flight.loiter_radius_m, budget_s=scenario.budget.search_s,
+                  multi=p.multi, fit_hyperparams=p.fit_hyperparams)
+    if p.lengthscale is not None:
+        kwargs.update(lengthscale=p.lengthscale, lengthscale_scaled=True, sigma_noise=p.sigma_noise,
+                      sigma_f=p.sigma_f)
+    return PlannerParams(**kwargs)
+
+
+def mission_config(scenario: Scenario) -> MissionConfig:
+    f = scenario.flight
+    return MissionConfig(origin=scenario.area.origin, area=Area(scenario.area.width_m, scenario.area.height_m),
+                         alt_m=f.alt_m, airspeed_mps=f.airspeed_mps, loiter_radius_m=f.loiter_radius_m,
+                         planner=planner_params(scenario), capacity_wh=scenario.battery.capacity_wh,
+                         reserve_pct=scenario.battery.reserve_pct, home_en=f.home_en,
+                         focus_mac=scenario.devices[0].mac)
+
+
+def time_limit_s(scenario: Scenario) -> float:
+    """Simulated time after which a run is cut short: the budget, the scan and the way home."""
+    a = scenario.area
+    return scenario.budget.search_s + 2.0 * (a.width_m + a.height_m) / 8.0 + 900.0
+
+
+def error_vs_time(history, mac: str, true_en, area_m, t_end_s: float, step_s: float = ERROR_STEP_S):
+    """[t_s, error_m] every step_s for one device. Before its first estimate the
+    best guess is the centre of the area, and that is the error reported."""
+    est = [(t, e, n) for t, m, e, n in history if m == mac]
+    out, k = [], -1
+    guess = (area_m[0] / 2.0, area_m[1] / 2.0)
+    for t in np.arange(0.0, t_end_s + 1e-9, step_s):
+        while k + 1 < len(est) and est[k + 1][0] <= t:
+            k += 1
+        e, n = (est[k][1], est[k][2]) if k >= 0 else guess
+        out.append([round(float(t), 1), round(math.hypot(e - true_en[0], n - true_en[1]), 2)])
+    return out
+
+
+def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots: bool = True) -> dict:
+    """Fly one closed-loop mission; write the run folder; return summary.json's content."""
+    wall0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    world = World(scenario)
+    vehicle = world.vehicle
+    vehicle_end, onboard_end = memory_pipe(clock=lambda: vehicle.t_s)
+    world.mav.attach(vehicle_end)
+    link = Link(onboard_end)
+    tlog = None
+    if full_logs:
+        tlog = TlogWriter(out_dir / "flight.tlog")
+        link.add_hook(tlog.record)
+    logs = MissionLogs(out_dir)
+    mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
+                      np.random.default_rng(world.onboard_seed))
+    limit_s = time_limit_s(scenario)
+    mav = world.mav
+    try:
+        while not mission.finished and vehicle.t_s < limit_s:
+            vehicle.step(AIRFRAME_STEPS_PER_TICK)
+            world.record_position()
+            mav.tick()
+            mission.tick()
+    finally:
+        logs.close()
+        if tlog is not None:
+            tlog.close()
+    wall_s = time.perf_counter() - wall0
+    summary = summarise(scenario, world, mission, link, wall_s)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    _write_snapshots(out_dir, mission)
+    if plots:
+        from cosim.report import plot_run
+
+        plot_run(out_dir)
+    return summary
+
+
+def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wall_s: float) -> dict:
+    vehicle = world.vehicle
+    t_end = vehicle.t_s
+    t_search = mission.t_end_search_s if mission.t_end_search_s is not None else t_end
+    area_m = (scenario.area.width_m, scenario.area.height_m)
+    truth = world.device_positions_en(t_end)
+    devices = []
+    for spec, true_enu in zip(scenario.devices, truth):
+        est = mission.planner.estimates.get(spec.mac)
+        est_enu = None if est is None else [round(est.east_m, 2), round(est.north_m, 2), 0.0]
+        devices.append({
+            "mac": spec.mac,
+            "true_enu_m": [round(v, 2) for v in true_enu],
+            "estimate_enu_m": est_enu,
+            "error_m": None if est is None else round(math.hypot(est.east_m - true_enu[0], est.north_m - true_enu[1]), 2),
+            "time_to_fix_s": None if spec.mac not in mission.first_fix_t_s else round(mission.first_fix_t_s[spec.mac], 2),
+            "n_frames": mission.frames_kept.get(spec.mac, 0),
+            "n_measurements": mission.planner.n_measurements(spec.mac) if spec.mac in mission.planner.device_macs() else 0,
+        })
+    battery = vehicle.battery
+    capacity = scenario.battery.capacity_wh
+    remaining_pct = 100.0 * max(0.0, capacity - battery.consumed_wh) / capacity
+    return {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "overrides": list(scenario.overrides),
+        "area_m": list(area_m),
+        "sim_time_s": round(t_end, 3),
+        "search_time_s": round(t_search, 3),
+        "wall_time_s": round(wall_s, 3),
+        "realtime_factor": round(t_end / wall_s, 1) if wall_s > 0 else None,
+        "terminated": mission.terminated or "budget",
+        "home_reached": mission.t_home_s is not None,
+        "devices": devices,
+        "error_vs_time": error_vs_time(mission.estimate_history, scenario.devices[0].mac, truth[0], area_m, t_search),
+        "energy": {
+            "capacity_wh": capacity,
+            "used_wh": round(battery.consumed_wh, 4),
+            "remaining_pct": round(remaining_pct, 2),
+            "reserve_pct": scenario.battery.reserve_pct,
+            "reserve_kept": bool(remaining_pct >= scenario.battery.reserve_pct),
+        },
+        "mavlink": {"sent": link.sent, "received": link.received, "vehicle_sent": world.mav.sent,
+                    "vehicle_received": world.mav.received},
+        "frames": {"heard": world.frames_heard, "kept": sum(mission.frames_kept.values()),
+                   "dropped": dict(sorted(mission.frames_dropped.items()))},
+        "decisions": mission.decisions,
+        "planner_rejected": dict(sorted(mission.planner.rejected.items())),
+        "failures": list(mission.failures),
+    }
+
+
+def _write_snapshots(out_dir: Path, mission: Mission) -> None:
+    snaps = mission.snapshots[:2] + mission.snapshots[-1:] if len(mission.snapshots) > 3 else mission.snapshots
+    if not snaps:
+        return
+    np.savez_compressed(out_dir / "posterior.npz", t_s=np.array([s.t_s for s in snaps]),
+                        n=np.array([s.n for s in snaps]), mean=np.stack([s.mean for s in snaps]),
+                        std=np.stack([s.std for s in snaps]), estimate=np.array([s.estimate for s in snaps]))
