@@ -1,0 +1,267 @@
+"""ArduPilot SITL JSON backend: a peer in this file speaks SITL's side byte for byte over UDP.
+
+The peer packs `<HHI16H` / `<HHI32H` servo packets itself (struct, not our encoder),
+sends them to the bridge on 127.0.0.1 (ephemeral port), and reads the answers the
+way libraries/SITL/SIM_JSON.cpp does (strstr + sscanf("[%f, %f, %f]")) as well as
+with a strict JSON parser.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import socket
+import struct
+import threading
+
+import pytest
+
+from cosim.bridges.ardupilot_json import ArduPilotJsonBridge, decode_servo_packet
+from cosim.bridges.errors import BridgeError
+from cosim.bridges.mapping import default_mapping
+from cosim.bridges.world import world_from_scenario
+from cosim.scenario import load_scenario
+
+SCENARIO = "scenarios/paper-single.yaml"
+CALM = ["wind.speed_mps=0", "wind.turbulence=none"]
+RATE = 400
+
+
+def strict_json(text: str) -> dict:
+    def reject(name):
+        raise ValueError(f"non-strict JSON constant {name}")
+    return json.loads(text, parse_constant=reject)
+
+
+def sim_json_vector(text: str, section: str, key: str) -> tuple[float, ...]:
+    """Read a vector the way SIM_JSON::parse_sensors does: strstr(section), strstr(key), skip '":'."""
+    p = 0
+    if section:
+        p = text.index(section) + len(section) + 1
+    p = text.index(key, p) + len(key) + 2
+    m = re.match(r"\[\s*([^,\]]+),\s*([^,\]]+),\s*([^,\]]+)(?:,\s*([^,\]]+))?\]", text[p:])
+    assert m, f"sscanf('[%f, %f, %f]') would fail at {text[p:p + 30]!r}"
+    return tuple(float(g) for g in m.groups() if g is not None)
+
+
+def euler_from_quaternion(q) -> tuple[float, float]:
+    w, x, y, z = q
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
+
+
+class SitlPeer:
+    """ArduPilot's side: servo packets out, JSON in."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(3.0)
+        self.addr = ("127.0.0.1", port)
+
+    @staticmethod
+    def packet(count: int, pwm, rate: int = RATE) -> bytes:
+        if len(pwm) == 16:
+            return struct.pack("<HHI16H", 18458, rate, count, *pwm)
+        return struct.pack("<HHI32H", 29569, rate, count, *pwm)
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendto(data, self.addr)
+
+    def exchange(self, count: int, pwm, rate: int = RATE) -> tuple[dict, str]:
+        self.send(self.packet(count, pwm, rate))
+        data, _ = self.sock.recvfrom(65536)
+        text = data.decode("ascii")
+        assert text.startswith("\n") and text.endswith("\n")
+        return strict_json(text), text
+
+    def silent(self, timeout_s: float = 0.3) -> bool:
+        self.sock.settimeout(timeout_s)
+        try:
+            self.sock.recvfrom(65536)
+            return False
+        except socket.timeout:
+            return True
+        finally:
+            self.sock.settimeout(3.0)
+
+    def close(self):
+        self.sock.close()
+
+
+@pytest.fixture
+def rig():
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    bridge = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0)
+    errors: list[BaseException] = []
+
+    def run():
+        try:
+            bridge.serve(idle_timeout_s=1.0, max_frames=100_000)
+        except BridgeError as exc:  # the peer stopped: expected at the end of each test
+            errors.append(exc)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    peer = SitlPeer(bridge.port)
+    yield world, bridge, peer
+    peer.close()
+    thread.join(timeout=5.0)
+    bridge.close()
+
+
+def pwm_of(v: float) -> int:
+    return int(round(1500 + 500 * max(-1.0, min(1.0, v))))
+
+
+def fly(peer, world, start_count, frames, throttle, roll_cmd=None, state=None):
+    """Close a wings-level / pitch-hold loop over the wire for `frames` frames; returns (answers, last)."""
+    trim = world.airframe.trim
+    answers = []
+    d = state
+    for i in range(frames):
+        if d is None:
+            e, a = trim.pitch, trim.roll
+        else:
+            roll, pitch = euler_from_quaternion(d["quaternion"])
+            p, q, _ = d["imu"]["gyro"]
+            e = trim.pitch + 2.0 * (world_pitch0(world) - pitch) - 0.3 * q
+            a = roll_cmd if roll_cmd is not None else trim.roll - 1.5 * roll - 0.2 * p
+        pwm = [1500] * 16
+        pwm[0], pwm[1] = pwm_of(e - a), pwm_of(e + a)  # left, right elevon (+ = trailing edge up)
+        pwm[2] = int(round(1000 + 1000 * throttle))
+        d, _ = peer.exchange(start_count + i, pwm)
+        answers.append(d)
+    return answers, d
+
+
+def world_pitch0(world):
+    return world.airframe.trim.alpha_rad  # level flight: pitch = alpha
+
+
+def test_servo_packet_layout_matches_sim_json():
+    raw = struct.pack("<HHI16H", 18458, 400, 7, *range(1000, 1016))
+    f = decode_servo_packet(raw)
+    assert (f.frame_rate_hz, f.frame_count, f.pwm_us[0], f.pwm_us[15]) == (400, 7, 1000, 1015)
+    assert len(raw) == 40 and len(struct.pack("<HHI32H", 29569, 400, 7, *([1500] * 32))) == 72
+
+
+def test_throttle_up_raises_airspeed_in_closed_loop(rig):
+    world, bridge, peer = rig
+    trim = world.airframe.trim
+    low, d = fly(peer, world, 0, 2 * RATE, trim.throttle_at_max_volts)
+    high, d = fly(peer, world, 2 * RATE, 4 * RATE, 1.0, state=d)
+    v_low = sum(x["airspeed"] for x in low[-RATE:]) / RATE
+    v_high = sum(x["airspeed"] for x in high[-RATE:]) / RATE
+    assert 14.5 < v_low < 17.0
+    assert v_high > v_low + 3.0
+    # the loop held the wings level while it sped up
+    assert abs(euler_from_quaternion(d["quaternion"])[0]) < math.radians(5)
+
+
+def test_right_roll_demand_rolls_right(rig):
+    world, bridge, peer = rig
+    _, d = fly(peer, world, 0, RATE // 2, world.airframe.trim.throttle_at_max_volts)
+    answers, d = fly(peer, world, RATE // 2, RATE // 2, world.airframe.trim.throttle_at_max_volts, roll_cmd=0.3, state=d)
+    roll, _ = euler_from_quaternion(d["quaternion"])
+    assert roll > math.radians(10)
+    assert max(x["imu"]["gyro"][0] for x in answers) > 0.3  # p > 0: rolling right
+    answers, d = fly(peer, world, RATE, RATE // 2, world.airframe.trim.throttle_at_max_volts, roll_cmd=-0.6, state=d)
+    assert min(x["imu"]["gyro"][0] for x in answers) < -0.3
+
+
+def test_lockstep_every_frame_answered_once_and_time_advances_by_one_frame(rig):
+    world, bridge, peer = rig
+    answers, _ = fly(peer, world, 0, 300, 0.55)
+    stamps = [a["timestamp"] for a in answers]
+    assert stamps == pytest.approx([(k + 1) / RATE for k in range(300)], abs=1e-9)
+    # 300 frames at 400 Hz = 0.75 s = exactly 90 airframe steps of 1/120 s
+    assert world.airframe.t_s == pytest.approx(0.75, abs=1e-9)
+    # a repeated frame_count (SITL's resend) is neither stepped nor answered again
+    peer.send(peer.packet(299, [1500] * 16))
+    assert peer.silent(0.3)
+    assert bridge.stats.duplicates == 1 and world.airframe.t_s == pytest.approx(0.75, abs=1e-9)
+    d, _ = peer.exchange(300, [1500] * 16)
+    assert d["timestamp"] == pytest.approx(301 / RATE)
+    assert bridge.stats.frames == 301 and bridge.stats.answered >= 300 and bridge.stats.missed == 0
+
+
+def test_frame_count_going_back_resets_the_world(rig):
+    world, bridge, peer = rig
+    first, _ = peer.exchange(0, [1500, 1500, 1600] + [1500] * 13)
+    fly(peer, world, 1, RATE, 1.0)
+    moved = world.state.east_m
+    assert moved > world.start.east_m + 10
+    d, _ = peer.exchange(0, [1500, 1500, 1600] + [1500] * 13)  # SITL restarted
+    assert bridge.stats.resets == 1
+    assert d["timestamp"] == pytest.approx(first["timestamp"])
+    assert d["position"] == pytest.approx(first["position"], abs=1e-6)
+
+
+def test_32_channel_packet_and_frame_rate_change(rig):
+    world, bridge, peer = rig
+    pwm = [1500] * 32
+    pwm[2] = 1550
+    d1, _ = peer.exchange(0, pwm)
+    d2, _ = peer.exchange(1, pwm, rate=200)
+    assert d1["timestamp"] == pytest.approx(1 / 400) and d2["timestamp"] == pytest.approx(1 / 400 + 1 / 200)
+    assert bridge.stats.rate_changes == 1
+
+
+def test_json_is_strict_finite_and_readable_by_sim_json_parser(rig):
+    world, bridge, peer = rig
+    d, text = peer.exchange(0, [1500, 1500, 1550] + [1500] * 13)
+    for key in ("timestamp", "imu", "position", "velocity", "quaternion", "airspeed", "velocity_wind"):
+        assert key in d
+    nums = [d["timestamp"], d["airspeed"], *d["imu"]["gyro"], *d["imu"]["accel_body"], *d["position"],
+            *d["velocity"], *d["quaternion"], *d["velocity_wind"], d["battery"]["voltage"], d["battery"]["current"]]
+    assert all(isinstance(v, float) and math.isfinite(v) for v in nums)
+    assert sim_json_vector(text, "imu", "gyro") == pytest.approx(d["imu"]["gyro"])
+    assert sim_json_vector(text, "imu", "accel_body") == pytest.approx(d["imu"]["accel_body"])
+    assert sim_json_vector(text, "", "position") == pytest.approx(d["position"])
+    # strstr("velocity") must land on velocity, not velocity_wind
+    assert sim_json_vector(text, "", "velocity") == pytest.approx(d["velocity"])
+    assert sim_json_vector(text, "", "quaternion") == pytest.approx(d["quaternion"])
+    q = d["quaternion"]
+    assert math.isclose(sum(c * c for c in q), 1.0, rel_tol=1e-9)
+    # position is NED from the origin: start (0, 1000) east/north at 80 m up
+    assert d["position"] == pytest.approx([1000.0, 0.0, -80.0], abs=0.5)
+    # specific force in level trimmed flight: about -1 g on body z
+    assert d["imu"]["accel_body"][2] == pytest.approx(-9.8, abs=0.3)
+
+
+def test_bad_packets_are_counted_and_ignored_world_keeps_stepping_safely(rig, caplog):
+    world, bridge, peer = rig
+    peer.exchange(0, [1500, 1500, 1800] + [1500] * 13)
+    peer.send(b"\x1aH\x90\x01")  # short
+    peer.send(struct.pack("<HHI16H", 12345, 400, 1, *([1500] * 16)))  # wrong magic
+    peer.send(b"x" * 72)  # right size, garbage magic
+    assert peer.silent(0.3)
+    assert bridge.stats.bad_packets == 3
+    assert "ignored packet" in caplog.text
+    # a well-formed frame with an undriven throttle channel (PWM 0): stepped with throttle 0
+    answers = [peer.exchange(k, [1500, 1500, 0] + [1500] * 13)[0] for k in range(1, RATE + 1)]
+    assert bridge.stats.unsafe_frames == RATE
+    assert answers[-1]["timestamp"] == pytest.approx((RATE + 1) / RATE)
+    assert answers[-1]["battery"]["current"] < 0.3  # motor off
+    assert all(math.isfinite(a["airspeed"]) for a in answers)
+
+
+def test_silent_peer_raises_a_clear_timeout():
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as bridge:
+        with pytest.raises(BridgeError, match=r"no servo packet on UDP port \d+ for 0.2 s"):
+            bridge.serve(idle_timeout_s=0.2, max_frames=10)
+
+
+def test_pwm_mapping_reaches_the_airframe_with_the_right_sign():
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    m = default_mapping("ardupilot")
+    d = m.demand([1300, 1700, 2000] + [1500] * 13)
+    assert (d.left_elevon, d.right_elevon, d.throttle) == pytest.approx((-0.4, 0.4, 1.0))
+    from cosim.sim.airframe import Controls
+    c = Controls.from_elevons(d.left_elevon, d.right_elevon, d.throttle)
+    assert c.roll == pytest.approx(0.4) and c.pitch == pytest.approx(0.0)
+    assert m.demand([1500, 1500, 0] + [1500] * 13) is None
+    assert world.state.up_m == pytest.approx(80.0, abs=0.01)
