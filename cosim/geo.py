@@ -11,7 +11,9 @@ turn GLOBAL_POSITION_INT into local metres. It depends on numpy only.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -60,6 +62,18 @@ class GeoOrigin:
         if not (-90.0 < self.lat_deg < 90.0) or not (-180.0 <= self.lon_deg <= 180.0):
             raise ValueError(f"origin ({self.lat_deg}, {self.lon_deg}) is not a valid latitude/longitude")
 
+    @cached_property
+    def _ecef0(self) -> tuple[float, float, float]:
+        return tuple(float(v) for v in geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m))
+
+    @cached_property
+    def _rot(self) -> np.ndarray:
+        return self._rotation()
+
+    @cached_property
+    def _rot_rows(self) -> tuple:
+        return tuple(tuple(row) for row in self._rot.tolist())
+
     def _rotation(self):
         lat = np.radians(self.lat_deg)
         lon = np.radians(self.lon_deg)
@@ -70,19 +84,32 @@ class GeoOrigin:
 
     def to_enu(self, lat_deg, lon_deg, alt_m):
         """Geodetic -> local (east, north, up) in m. Scalars or arrays of one shape."""
+        x0, y0, z0 = self._ecef0
+        if all(isinstance(v, (int, float)) for v in (lat_deg, lon_deg, alt_m)):
+            return self._to_enu_scalar(lat_deg, lon_deg, alt_m, x0, y0, z0)
         x, y, z = geodetic_to_ecef(lat_deg, lon_deg, alt_m)
-        x0, y0, z0 = geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m)
         d = np.stack(np.broadcast_arrays(np.subtract(x, x0), np.subtract(y, y0), np.subtract(z, z0)))
-        e, n, u = np.tensordot(self._rotation(), d, axes=1)
+        e, n, u = np.tensordot(self._rot, d, axes=1)
         if np.ndim(e) == 0:
             return float(e), float(n), float(u)
         return e, n, u
 
+    def _to_enu_scalar(self, lat_deg, lon_deg, alt_m, x0, y0, z0):
+        # The telemetry path converts one fix at a time: plain floats are ~20x faster than numpy here.
+        lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+        s, c = math.sin(lat), math.cos(lat)
+        n_rad = _A / math.sqrt(1.0 - _E2 * s * s)
+        dx = (n_rad + alt_m) * c * math.cos(lon) - x0
+        dy = (n_rad + alt_m) * c * math.sin(lon) - y0
+        dz = (n_rad * (1.0 - _E2) + alt_m) * s - z0
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._rot_rows
+        return (r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, r20 * dx + r21 * dy + r22 * dz)
+
     def to_geodetic(self, east_m, north_m, up_m):
         """Local (east, north, up) in m -> (lat deg, lon deg, alt m above the ellipsoid)."""
         enu = np.stack(np.broadcast_arrays(np.asarray(east_m, float), np.asarray(north_m, float), np.asarray(up_m, float)))
-        dx, dy, dz = np.tensordot(self._rotation().T, enu, axes=1)
-        x0, y0, z0 = geodetic_to_ecef(self.lat_deg, self.lon_deg, self.alt_m)
+        dx, dy, dz = np.tensordot(self._rot.T, enu, axes=1)
+        x0, y0, z0 = self._ecef0
         lat, lon, alt = ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
         if np.ndim(lat) == 0:
             return float(lat), float(lon), float(alt)
