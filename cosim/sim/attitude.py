@@ -60,13 +60,17 @@ class RateLoop:
         rate; s: speed scaler (see `scaler`).
         """
         g = self.gains
+        rmax = g.rate_max_radps
         rate_dem = angle_err_rad / g.tau_s + rate_ff_radps
-        rate_dem = max(-g.rate_max_radps, min(g.rate_max_radps, rate_dem))
+        rate_dem = -rmax if rate_dem < -rmax else (rmax if rate_dem > rmax else rate_dem)
         rate_err = rate_dem - rate_radps
         s2 = s * s
-        unc = g.ff * rate_dem * s + g.p * rate_err * s2 + self.integ
+        base = g.ff * rate_dem * s + g.p * rate_err * s2
+        unc = base + self.integ
         # Integrate only while the surface is not saturated in the same sense (anti-windup).
         if (unc < 1.0 or rate_err < 0.0) and (unc > -1.0 or rate_err > 0.0):
-            self.integ = max(-g.imax, min(g.imax, self.integ + g.i * rate_err * s2 * dt_s))
-        out = g.ff * rate_dem * s + g.p * rate_err * s2 + self.integ
-        return max(-1.0, min(1.0, out))
+            integ = self.integ + g.i * rate_err * s2 * dt_s
+            imax = g.imax
+            self.integ = -imax if integ < -imax else (imax if integ > imax else integ)
+        out = base + self.integ
+        return -1.0 if out < -1.0 else (1.0 if out > 1.0 else out)

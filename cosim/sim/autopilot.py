@@ -18,10 +18,10 @@ import math
 from dataclasses import dataclass
 
 from cosim.errors import UserError
-from cosim.sim import l1
+from cosim.sim.l1 import GRAVITY_MPS2
 from cosim.sim.airframe import AirframeState, Controls
 from cosim.sim.ap_params import PARAM_TABLE, AutopilotParams, get_param, set_param
-from cosim.sim.attitude import RateLoop, RateLoopGains, coordinated_turn_pitch_rate, scaler
+from cosim.sim.attitude import RateLoop, RateLoopGains
 from cosim.sim.modes import Auto, Mode, NavContext, make_modes
 from cosim.sim.tecs import Tecs, TecsGains
 
@@ -291,18 +291,26 @@ class Autopilot:
         # --- navigation: lateral acceleration -> bank demand ---
         self._mode.update(c)
         p = c.params
-        bank = l1.bank_from_lateral_accel(c.lat_accel_mps2, self._bank_limit_rad, pitch_rad)
+        # Coordinated turn: tan(phi) = a / (g cos(theta))   (l1.bank_from_lateral_accel, inlined)
+        cos_theta = math.cos(pitch_rad)
+        bank = math.atan(c.lat_accel_mps2 / (GRAVITY_MPS2 * (cos_theta if cos_theta > 0.5 else 0.5)))
+        lim = self._bank_limit_rad
+        bank = -lim if bank < -lim else (lim if bank > lim else bank)
         self._bank_dem_rad = bank
         # --- energy: throttle and pitch demand ---
-        # Stall speed grows with sqrt(load factor): raise the floor in turns.
-        load = 1.0 / max(math.cos(roll_rad), 0.3)
-        v_min = p.airspeed_min_mps * math.sqrt(load)
+        # Stall speed grows with sqrt(load factor n = 1/cos(phi)): raise the floor in turns.
+        cos_phi = math.cos(roll_rad)
+        v_min = p.airspeed_min_mps / math.sqrt(cos_phi if cos_phi > 0.3 else 0.3)
         tecs = self._tecs
         tecs.update(dt_s, up_m, climb_rate_mps, airspeed_mps, accel_x_mps2, pitch_rad, roll_rad,
                     c.up_dem_m, self._airspeed_dem_mps, v_min, p.airspeed_max_mps)
         # --- attitude loops ---
-        s = scaler(airspeed_mps, p.scaling_speed_mps)
+        v = airspeed_mps if airspeed_mps > 3.0 else 3.0
+        s = p.scaling_speed_mps / v                               # attitude.scaler, inlined
+        s = 0.5 if s < 0.5 else (2.0 if s > 2.0 else s)
         roll_cmd = self._roll.update(bank - roll_rad, 0.0, p_radps, s, dt_s)
-        pitch_cmd = self._pitch.update(tecs.pitch_dem_rad - pitch_rad,
-                                       coordinated_turn_pitch_rate(roll_rad, airspeed_mps), q_radps, s, dt_s)
-        return Controls(roll=roll_cmd, pitch=pitch_cmd, throttle=tecs.throttle)
+        # Coordinated-turn pitch rate (g/V) sin^2(phi)/cos(phi)   (attitude.coordinated_turn_pitch_rate)
+        sin_phi = math.sin(roll_rad)
+        q_turn = GRAVITY_MPS2 / v * sin_phi * sin_phi / (cos_phi if cos_phi > 0.3 else 0.3)
+        pitch_cmd = self._pitch.update(tecs.pitch_dem_rad - pitch_rad, q_turn, q_radps, s, dt_s)
+        return Controls(roll_cmd, pitch_cmd, tecs.throttle)

@@ -7,8 +7,8 @@ simulated time and samples its state at SAMPLE_HZ:
   and electrical power (battery terminal V * I).
 - endurance: cruise from a full pack until the battery reports 0 % (flown), or
   the usable energy divided by the cruise power (extrapolated).
-- stall: wings level, idle, the pitch holding height (TECS_SPDWEIGHT = 0) while
-  the speed bleeds off: the slowest speed at which the height is still held.
+- stall: wings level, height held, the airspeed demand ramped down at 1 kt/s:
+  the slowest speed seen before the height can no longer be held.
 - max level speed: wings level, full throttle, height held.
 - min turn radius: GUIDED about a 1 m circle so the bank sits on LIM_ROLL_CD;
   a least-squares circle fitted to the ground track.
@@ -139,18 +139,26 @@ def endurance_extrapolated(cruise: CruiseResult, capacity_wh: float = 24.0) -> E
 
 
 # ---------------------------------------------------------------------------- envelope
-def fly_stall(seed: int = 0, duration_s: float = 120.0, height_band_m: float = 3.0) -> float:
-    """Slowest airspeed (m/s) at which the height is still held: wings level, idle, pitch for height."""
-    params = AutopilotParams(airspeed_min_mps=4.0, tecs_spd_weight=0.0, pitch_max_deg=35.0,
-                             tecs_integ_gain=0.5)
+STALL_ENTRY_RATE_MPS2 = 0.514    # 1 kt/s: the stall entry rate of the certification rules (CS/FAR 23)
+
+
+def fly_stall(seed: int = 0, duration_s: float = 60.0, height_band_m: float = 2.0) -> float:
+    """Stall speed (m/s): wings level, height held, speed demand ramped down at 1 kt/s.
+
+    The stall is where the height can no longer be held: the slowest airspeed
+    seen before the height first drops height_band_m below the entry height.
+    """
+    params = AutopilotParams(airspeed_min_mps=4.0, pitch_max_deg=35.0)
     v = make_vehicle(seed=seed, params=params, mode=Mode.FBWA)
-    v.autopilot.set_airspeed(4.0)
-    tr = fly(v, duration_s)
-    held = tr.up_m >= CARD_UP_M - height_band_m
-    # Only up to the first loss of height: after the stall the speed means nothing.
-    lost = np.nonzero(~held)[0]
-    end = lost[0] if lost.size else len(held)
-    return float(tr.airspeed_mps[:end].min())
+    slowest = math.inf
+    for k in range(int(duration_s * SAMPLE_HZ)):
+        v.autopilot.set_airspeed(max(4.0, CRUISE_AIRSPEED_MPS - STALL_ENTRY_RATE_MPS2 * k / SAMPLE_HZ))
+        v.step(_STEPS_PER_SAMPLE)
+        s = v.state
+        if s.up_m < CARD_UP_M - height_band_m:
+            break
+        slowest = min(slowest, s.airspeed_mps)
+    return float(slowest)
 
 
 def fly_max_level_speed(seed: int = 0, duration_s: float = 90.0) -> float:

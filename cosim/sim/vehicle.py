@@ -7,8 +7,12 @@ and its terminal voltage is fed back to the motor (so a sagging pack gives
 less thrust). All of it runs on simulation time; the same seed gives the same
 flight, step for step.
 
-Speed: the state is read once per autopilot tick, through the airframe's
-`state` (one AirframeState per tick); nothing else is allocated per step.
+Speed: the autopilot needs 13 of the ~36 values an AirframeState carries, so
+once per tick `_NavReader` reads just those from the airframe's JSBSim
+property nodes (about 2 us against about 9 us for building the full state;
+tools/bench_vehicle.py). It converts with the airframe's own constants and
+ECEF->ENU map, and tests/test_vehicle.py checks it against `Airframe.state`
+field by field. The full state is built only when `state` is asked for.
 """
 
 from __future__ import annotations
@@ -17,13 +21,18 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
+
 from cosim.errors import UserError
-from cosim.geo import GeoOrigin
-from cosim.sim.airframe import Airframe, AirframeState, Controls
+from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
+from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState, Controls
 from cosim.sim.autopilot import Autopilot, AutopilotParams, Mode
 from cosim.sim.battery import Battery
 
 AUTOPILOT_DIVIDER = 2   # airframe steps per autopilot tick: 120 Hz / 60 Hz
+# The motor's supply voltage is rewritten when the battery's terminal voltage has
+# moved by more than this (0.1 % of a 3S pack: below the ESC's own resolution).
+SUPPLY_DEADBAND_V = 0.01
 
 
 def _check(name: str, value, lo: float | None = None, hi: float | None = None, open_lo: bool = False) -> float:
@@ -38,6 +47,57 @@ def _check(name: str, value, lo: float | None = None, hi: float | None = None, o
     if hi is not None and v > hi:
         raise UserError(f"vehicle {name} = {value!r} must be <= {hi}")
     return v
+
+
+_NAV_PROPERTIES = (
+    "position/ecef-x-ft", "position/ecef-y-ft", "position/ecef-z-ft", "position/h-sl-ft",
+    "velocities/v-north-fps", "velocities/v-east-fps", "velocities/v-down-fps",
+    "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+    "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/vt-fps",
+    "forces/fbx-total-lbs", "inertia/mass-slugs",
+    "propulsion/engine/current-amperes", "fcs/throttle-pos-norm",
+)
+
+
+class _NavReader:
+    """The values the autopilot and the battery need, straight from JSBSim's property nodes.
+
+    Same conversions as Airframe.state (ft -> m, lbf / mass -> specific force,
+    ECEF -> ENU through geo.py, ESC power balance for the supply current).
+    """
+
+    def __init__(self, airframe: Airframe, origin: GeoOrigin):
+        pm = airframe.fdm.get_property_manager()
+        nodes = [pm.get_node(name, False) for name in _NAV_PROPERTIES]
+        missing = [n for n, node in zip(_NAV_PROPERTIES, nodes) if node is None]
+        if missing:
+            raise UserError(f"aircraft {airframe.model!r}: JSBSim has no property {', '.join(missing)}")
+        self._getters = tuple(node.get_double_value for node in nodes)
+        # ENU = R (ecef - x0); R recovered column by column through geo.py (it is linear).
+        x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
+        cols = []
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = 1000.0
+            cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
+        r = np.array(cols).T
+        self._r = tuple(float(v) for v in r[:2].ravel())       # east and north rows
+        self._x0 = tuple(float(v) for v in x0)
+        self._ground_alt_m = origin.alt_m
+
+    def read(self, supply_v: float) -> tuple:
+        """(east, north, up, vel_e, vel_n, climb, yaw, roll, pitch, p, q, airspeed, accel_x, current_a).
+
+        SI units; current_a is what the ESC draws from a supply of supply_v volts.
+        """
+        (ex, ey, ez, h_ft, vn, ve, vd, phi, theta, psi, p, q, vt, fx, m_slug, i_w, thr) = [g() for g in self._getters]
+        x0, y0, z0 = self._x0
+        dx, dy, dz = ex * FT_M - x0, ey * FT_M - y0, ez * FT_M - z0
+        r00, r01, r02, r10, r11, r12 = self._r
+        current_a = thr * MOTOR_MAX_VOLTS * i_w / supply_v if supply_v > 0.0 else 0.0
+        return (r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, h_ft * FT_M - self._ground_alt_m,
+                ve * FT_M, vn * FT_M, -vd * FT_M, psi % (2.0 * math.pi), phi, theta, p, q, vt * FT_M,
+                fx * LBF_N / (m_slug * SLUG_KG), current_a)
 
 
 class Vehicle:
@@ -67,7 +127,8 @@ class Vehicle:
         _check("battery_capacity_wh", battery_capacity_wh, 0.0, open_lo=True)
         self.origin = origin
         self.airframe = Airframe(origin) if aircraft_dir is None else Airframe(origin, aircraft_dir, model)
-        self._af_state = self.airframe.reset(east, north, up, heading, airspeed)
+        self.airframe.reset(east, north, up, heading, airspeed)
+        # Wind set right after reset: the airframe restarts in that air mass.
         self.airframe.set_wind(wind_speed_mps, wind_from_deg, turbulence, seed)
         if gust is not None:
             if len(gust) != 4:
@@ -89,21 +150,20 @@ class Vehicle:
         self._phase = 0                 # airframe steps since the last autopilot tick
         self._steps = 0
         self._state_steps = 0           # step count the cached state belongs to
+        self._nav = _NavReader(self.airframe, origin)
+        self._af_state = self.airframe.state
         self.controls = self.autopilot.update(self._af_state, self._dt_ap_s)
-        self._feed_battery(self._af_state, 0.0)
+        self._supply_v = self.battery.voltage_v
+        self.airframe.set_supply_voltage(self._supply_v)
 
     # ------------------------------------------------------------------ stepping
-    def _feed_battery(self, s: AirframeState, dt_s: float) -> None:
-        if dt_s > 0.0:
-            self.battery.step(s.motor_current_a, dt_s)
-        self.airframe.set_supply_voltage(self.battery.voltage_v)
-
     def step(self, n: int = 1) -> None:
         """Advance n airframe steps (n / 120 s); the autopilot runs on every 2nd."""
         if n < 0:
             raise UserError(f"vehicle step n = {n!r} must be >= 0")
         airframe = self.airframe
-        autopilot = self.autopilot
+        read = self._nav.read
+        update = self.autopilot.update_values
         dt = self._dt_ap_s
         while n > 0:
             k = min(n, AUTOPILOT_DIVIDER - self._phase)
@@ -113,11 +173,14 @@ class Vehicle:
             n -= k
             if self._phase == AUTOPILOT_DIVIDER:
                 self._phase = 0
-                s = airframe.state
-                self._af_state = s
-                self._state_steps = self._steps
-                self._feed_battery(s, dt)
-                self.controls = autopilot.update(s, dt)
+                battery = self.battery
+                nav = read(self._supply_v)
+                battery.step(nav[13], dt)
+                volts = battery.voltage_v
+                if abs(volts - self._supply_v) > SUPPLY_DEADBAND_V:
+                    airframe.set_supply_voltage(volts)
+                    self._supply_v = volts
+                self.controls = update(*nav[:13], dt)
 
     def run_for(self, t_s: float) -> None:
         """Advance by t_s simulated seconds (rounded to whole airframe steps)."""
