@@ -240,9 +240,9 @@ class Px4HilBridge:
                 self._pace_t0 = self.clock() - t_s
             while True:
                 left = self._pace_t0 + t_s - self.clock()
-                self._receive(max(left, 0.0), t_us)
-                if left <= 0:
-                    break
+                answered = self._receive(max(left, 0.0), t_us)
+                if left <= 0 or (answered and self.lockstep):
+                    break  # in SITL, lock-step takes over from the first answer on
         self.stats.wait_ns += time.perf_counter_ns() - tw
         self.stats.total_ns += busy
 

@@ -1,0 +1,294 @@
+"""PX4 simulator MAVLink API: a peer in this file plays PX4 over real TCP on 127.0.0.1.
+
+The peer connects like simulator_mavlink (TCP client), sends HEARTBEAT and
+MAV_CMD_SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION as PX4 does, decodes
+everything it receives with pymavlink's ardupilotmega *and* common dialects, and
+answers each HIL_SENSOR with HIL_ACTUATOR_CONTROLS stamped with that sensor's
+time_usec (PX4's lock-step clock), flags = 1 (lock-step), mode = armed.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega, common
+
+from cosim.bridges.errors import BridgeError
+from cosim.bridges.links import TcpServerLink
+from cosim.bridges.mapping import default_mapping
+from cosim.bridges.px4_hil import ALL_FIELDS, Px4HilBridge
+from cosim.bridges.sensors import SensorConfig, SensorSuite
+from cosim.bridges.world import world_from_scenario
+from cosim.scenario import load_scenario
+
+SCENARIO = "scenarios/paper-single.yaml"
+CALM = ["wind.speed_mps=0", "wind.turbulence=none"]
+RATE = 250
+
+
+class Px4Peer(threading.Thread):
+    """PX4's side. `policy(sensor, truth) -> (controls[16], mode)` or None to stay silent."""
+
+    def __init__(self, port: int, policy, max_sensors: int, request_truth_us: int | None = 4000):
+        super().__init__(daemon=True)
+        self.port, self.policy, self.max_sensors = port, policy, max_sensors
+        self.request_truth_us = request_truth_us
+        self.tx = common.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.rx_apm = ardupilotmega.MAVLink(None)
+        self.rx_common = common.MAVLink(None)
+        self.sensors: list = []
+        self.truth: list = []
+        self.gps: list = []
+        self.types: dict[str, int] = {}
+        self.acks: list = []
+        self.error: BaseException | None = None
+        self.inject: dict[int, bytes] = {}  # sensor index -> raw bytes to send before answering
+
+    def run(self):
+        try:
+            self._run()
+        except (OSError, ConnectionError) as exc:
+            self.error = exc
+
+    def _run(self):
+        s = socket.create_connection(("127.0.0.1", self.port), timeout=5.0)
+        s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = s
+        s.sendall(self.tx.heartbeat_encode(common.MAV_TYPE_FIXED_WING, common.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(self.tx))
+        if self.request_truth_us:
+            s.sendall(self.tx.command_long_encode(0, 0, common.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                  common.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, self.request_truth_us,
+                                                  0, 0, 0, 0, 0).pack(self.tx))
+        truth = None
+        while len(self.sensors) < self.max_sensors:
+            data = s.recv(65536)
+            if not data:
+                return
+            got_apm = self.rx_apm.parse_buffer(data) or []
+            got_common = self.rx_common.parse_buffer(data) or []
+            # both dialects decode the same messages with the same fields
+            assert [m.get_type() for m in got_apm] == [m.get_type() for m in got_common]
+            for ma, mc in zip(got_apm, got_common):
+                assert ma.to_dict() == mc.to_dict()
+            for m in got_common:
+                t = m.get_type()
+                self.types[t] = self.types.get(t, 0) + 1
+                if t == "HIL_STATE_QUATERNION":
+                    truth = m
+                    self.truth.append(m)
+                elif t == "HIL_GPS":
+                    self.gps.append(m)
+                elif t == "COMMAND_ACK":
+                    self.acks.append(m)
+                elif t == "HIL_SENSOR":
+                    self.sensors.append(m)
+                    k = len(self.sensors) - 1
+                    if k in self.inject:
+                        s.sendall(self.inject[k])
+                    answer = self.policy(m, truth)
+                    if answer is None:
+                        continue
+                    controls, mode = answer
+                    s.sendall(self.tx.hil_actuator_controls_encode(m.time_usec, controls, mode, 1).pack(self.tx))
+
+    def close(self):
+        try:
+            self.sock.close()
+        except (AttributeError, OSError):
+            pass
+
+
+ARMED = 128 | 1
+
+
+def make_bridge(airborne=True, seed_overrides=(), **kw):
+    sc = load_scenario(SCENARIO, list(CALM) + list(seed_overrides))
+    world = world_from_scenario(sc, airborne=airborne)
+    sensors = SensorSuite(sc.area.origin, SensorConfig(gps_rate_hz=sc.gps.rate_hz, gps_sigma_m=sc.gps.sigma_m),
+                          np.random.default_rng(sc.seed))
+    link = TcpServerLink("127.0.0.1", 0)
+    # the trim the peer flies with (an autopilot's TRIM_* parameters), known before launch too
+    world.trim = world.airframe.trim_point(sc.flight.airspeed_mps, sc.area.origin.alt_m + sc.flight.alt_m)
+    return world, Px4HilBridge(world, default_mapping("px4"), sensors, link, rate_hz=RATE, **kw)
+
+
+def euler(q):
+    w, x, y, z = q
+    return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
+            math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
+
+
+def attitude_hold(trim, throttle_of_k, roll_cmd_of_k=lambda k: None):
+    """A small PX4 stand-in: pitch hold + wings level from the ground-truth attitude it asked for."""
+    state = {"k": 0}
+
+    def policy(sensor, truth):
+        k = state["k"]
+        state["k"] += 1
+        e, a = trim.pitch, trim.roll
+        if truth is not None:
+            roll, pitch = euler(truth.attitude_quaternion)
+            e = trim.pitch + 2.0 * (trim.alpha_rad - pitch) - 0.3 * sensor.ygyro
+            a = trim.roll - 1.5 * roll - 0.2 * sensor.xgyro
+        rc = roll_cmd_of_k(k)
+        if rc is not None:
+            a = rc
+        c = [0.0] * 16
+        c[0], c[1], c[2] = max(-1, min(1, e - a)), max(-1, min(1, e + a)), throttle_of_k(k)
+        return c, ARMED
+    return policy
+
+
+def airspeed_from(sensor) -> float:
+    """What PX4 computes from the pitot: V = sqrt(2 q / rho), rho from abs pressure and temperature."""
+    rho = sensor.abs_pressure * 100.0 / (287.05287 * (sensor.temperature + 273.15))
+    return math.sqrt(max(2.0 * sensor.diff_pressure * 100.0 / rho, 0.0))
+
+
+def run(bridge, peer, frames):
+    peer.start()
+    try:
+        bridge.serve(max_frames=frames, connect_timeout_s=5.0)
+    finally:
+        peer.join(timeout=5.0)
+        peer.close()
+        bridge.link.close()
+
+
+def test_throttle_up_raises_airspeed_in_lockstep():
+    world, bridge = make_bridge()
+    trim = world.trim
+    n = 6 * RATE
+    peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: trim.throttle_at_max_volts if k < 2 * RATE else 1.0), n)
+    run(bridge, peer, n)
+    assert peer.error is None
+    v = [airspeed_from(s) for s in peer.sensors]
+    v_low = np.mean(v[RATE:2 * RATE])
+    v_high = np.mean(v[-RATE:])
+    assert 14.5 < v_low < 17.0 and v_high > v_low + 3.0
+    # lock-step: every frame answered exactly once, sensor time advances by exactly 1/RATE
+    # (the first frame goes out before any controls exist; PX4 boots on real-time-paced frames and
+    # an answer that crosses the switch to lock-step can arrive one frame late - at most once)
+    assert bridge.stats.frames == n and bridge.stats.controls == n and bridge.stats.stale_controls <= 1
+    assert bridge.stats.stepped >= n - 2
+    t = np.array([s.time_usec for s in peer.sensors])
+    assert np.all(np.diff(t) == 4000) and t[0] == 4000
+    assert world.airframe.t_s == pytest.approx(math.floor(n * 120 / RATE) / 120, abs=1e-9)
+
+
+def test_elevon_roll_demand_rolls_right_then_left():
+    world, bridge = make_bridge()
+    trim = world.trim
+
+    def roll_cmd(k):
+        if k < RATE // 2:
+            return None
+        return 0.3 if k < RATE else -0.6
+    n = int(1.5 * RATE)
+    peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: trim.throttle_at_max_volts, roll_cmd), n)
+    run(bridge, peer, n)
+    gx = np.array([s.xgyro for s in peer.sensors])
+    roll = np.array([euler(m.attitude_quaternion)[0] for m in peer.truth])
+    assert gx[RATE // 2:RATE].max() > 0.3 and roll.max() > math.radians(10)
+    assert gx[RATE:].min() < -0.3
+
+
+def test_messages_decode_with_both_dialects_and_carry_the_right_fields():
+    world, bridge = make_bridge(airborne=False)  # on the ground, at rest, before launch
+    n = 2 * RATE
+    peer = Px4Peer(bridge.link.port, lambda s, t: ([0.0] * 16, 1), n)  # disarmed PX4: zeros
+    run(bridge, peer, n)
+    assert peer.error is None and not world.airborne
+    s0 = peer.sensors[-1]
+    assert s0.fields_updated == ALL_FIELDS and s0.id == 0
+    acc = np.array([[s.xacc, s.yacc, s.zacc] for s in peer.sensors])
+    assert acc.mean(axis=0) == pytest.approx([0.0, 0.0, -9.81], abs=0.1)  # at rest: -g on body z
+    gyro = np.array([[s.xgyro, s.ygyro, s.zgyro] for s in peer.sensors])
+    assert np.abs(gyro.mean(axis=0)).max() < 0.01
+    alt_msl = world.origin.alt_m  # ground at the start point
+    assert np.mean([s.pressure_alt for s in peer.sensors]) == pytest.approx(alt_msl, abs=1.0)
+    assert all(900.0 < s.abs_pressure < 1013.0 for s in peer.sensors)  # hPa at 400 m
+    # magnetometer in gauss, heading east at rest (start_heading_deg 90)
+    mag = np.array([[s.xmag, s.ymag, s.zmag] for s in peer.sensors]).mean(axis=0)
+    assert 0.4 < np.linalg.norm(mag) < 0.55
+    mag_heading = math.degrees(math.atan2(-mag[1], mag[0]))  # magnetic heading of the body x axis
+    assert mag_heading + bridge.sensors.declination_deg == pytest.approx(90.0, abs=1.0)
+    # GPS at the scenario rate, 3-D fix, degE7 near the origin
+    assert len(peer.gps) == pytest.approx(2 * 5, abs=1)
+    g = peer.gps[-1]
+    assert g.fix_type == 3 and abs(g.lat / 1e7 - world.state.lat_deg) < 1e-4 and g.satellites_visible >= 6
+    # PX4's SET_MESSAGE_INTERVAL for HIL_STATE_QUATERNION is acknowledged and honoured (4000 us = every frame)
+    assert peer.acks and peer.acks[0].command == common.MAV_CMD_SET_MESSAGE_INTERVAL and peer.acks[0].result == 0
+    assert len(peer.truth) >= n - 2
+    assert peer.types["HEARTBEAT"] == 2 and peer.types["SYSTEM_TIME"] == 2
+
+
+def test_ground_start_launches_when_throttle_is_commanded():
+    world, bridge = make_bridge(airborne=False)
+    n = 2 * RATE
+    trim = world.trim
+    peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 0.0 if k < RATE else 1.0), n)
+    run(bridge, peer, n)
+    assert world.airborne and world.launches == 1
+    assert world.state.up_m > 5.0 and world.state.airspeed_mps > 12.0
+
+
+def test_nan_controls_are_counted_and_the_world_steps_safely(caplog):
+    world, bridge = make_bridge()
+    nan = float("nan")
+
+    def policy(sensor, truth):
+        k = len(peer.sensors)
+        if k > RATE // 5:
+            return [nan] * 16, ARMED
+        return [0.0, 0.0, 1.0] + [0.0] * 13, ARMED
+    n = RATE
+    peer = Px4Peer(bridge.link.port, policy, n)
+    run(bridge, peer, n)
+    assert bridge.stats.bad_controls == n - RATE // 5
+    assert bridge.stats.frames == n and bridge.stats.stepped >= n - 2  # the world kept stepping
+    assert "non-finite" in caplog.text
+    assert world.state.motor_current_a < 0.3  # throttle forced to zero
+    assert all(math.isfinite(s.xacc) for s in peer.sensors)
+
+
+def test_bad_mavlink_bytes_are_counted_and_ignored():
+    world, bridge = make_bridge()
+    trim = world.trim
+    n = 50
+    peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 0.5), n)
+    good = peer.tx.hil_actuator_controls_encode(0, [0.0] * 16, ARMED, 1).pack(peer.tx)
+    corrupt = bytearray(good)
+    corrupt[-1] ^= 0xFF  # CRC broken
+    peer.inject[10] = bytes(corrupt) + b"\x00garbage"
+    run(bridge, peer, n)
+    assert bridge.stats.bad_mavlink >= 1
+    assert bridge.stats.frames == n and bridge.stats.controls == n
+
+
+def test_silent_peer_gives_a_clear_timeout():
+    world, bridge = make_bridge(timeout_s=0.5)
+    trim = world.trim
+    base = attitude_hold(trim, lambda k: 0.5)
+    peer = Px4Peer(bridge.link.port, lambda s, t: base(s, t) if len(peer.sensors) <= 5 else None, 1000)
+    peer.start()
+    try:
+        with pytest.raises(BridgeError, match=r"no HIL_ACTUATOR_CONTROLS for frame 6 .* within 0.5 s"):
+            bridge.serve(max_frames=1000, connect_timeout_s=5.0)
+    finally:
+        peer.close()
+        bridge.link.close()
+        peer.join(timeout=5.0)
+
+
+def test_no_px4_connecting_gives_a_clear_timeout():
+    world, bridge = make_bridge()
+    try:
+        with pytest.raises(BridgeError, match=r"no PX4 connected to TCP 127.0.0.1:\d+ within 0.2 s"):
+            bridge.serve(max_frames=10, connect_timeout_s=0.2)
+    finally:
+        bridge.link.close()
