@@ -244,21 +244,8 @@ class Airframe:
         self.origin = origin
         self.model = model
         self._xml_key = str(xml.resolve())
-        self._fdm = _load_fdm(aircraft_dir.resolve(), model)
-        pm = self._fdm.get_property_manager()
-        missing = [p for p in _WRITTEN if not pm.hasNode(p)]
-        if missing:
-            raise UserError(f"aircraft {model!r}: JSBSim has no writable property {', '.join(missing)}")
-        self._nodes = {p: pm.get_node(p, False) for p in _WRITTEN + _READ}
-        for p, node in self._nodes.items():
-            if node is None:
-                raise UserError(f"aircraft {model!r}: JSBSim has no property {p!r}")
-        self._fdm.set_dt(self.DT_S)
-        self._run = self._fdm.run
-        self._set_ail = self._nodes["fcs/aileron-cmd-norm"].set_double_value
-        self._set_elev = self._nodes["fcs/elevator-cmd-norm"].set_double_value
-        self._set_thr = self._nodes["fcs/throttle-cmd-norm"].set_double_value
-        self._getters = tuple(self._nodes[p].get_double_value for p in _READ)
+        self._aircraft_dir = aircraft_dir.resolve()
+        self._new_fdm()
         # ENU from JSBSim's ECEF (WGS-84, as geo.py): e = R (x - x0). R is recovered
         # through geo.py's public functions (the map is linear in the ECEF offset).
         x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
@@ -300,6 +287,7 @@ class Airframe:
         self.trim = trim
         controls = Controls(trim.roll, trim.pitch, min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / self._supply_v))
         ic = (lat, lon, alt_m, math.radians(float(heading_deg)) % (2 * math.pi), airspeed_mps, trim.alpha_rad)
+        self._new_fdm()
         self._settle(ic, controls)
         self._apply_atmosphere(turbulence=True)
         self._gust_active_until = -1.0
@@ -448,6 +436,35 @@ class Airframe:
 
     # ------------------------------------------------------------------ internals
 
+    def _new_fdm(self) -> None:
+        """Load a fresh FGFDMExec and bind the property nodes the wrapper uses.
+
+        reset() and the trim solver start from a freshly loaded model (~3 ms):
+        JSBSim's initial-condition setters carry round-off from earlier values
+        (1e-15 level), so reusing one executive would make a run depend, in its
+        last bits, on what was flown before; a fresh one makes the same inputs
+        give bit-identical results.
+        """
+        model = self.model
+        fdm = _load_fdm(self._aircraft_dir, model)
+        pm = fdm.get_property_manager()
+        missing = [p for p in _WRITTEN if not pm.hasNode(p)]
+        if missing:
+            raise UserError(f"aircraft {model!r}: JSBSim has no writable property {', '.join(missing)}")
+        nodes = {p: pm.get_node(p, False) for p in _WRITTEN + _READ}
+        for p, node in nodes.items():
+            if node is None:
+                raise UserError(f"aircraft {model!r}: JSBSim has no property {p!r}")
+        fdm.set_dt(self.DT_S)
+        self._fdm = fdm
+        self._nodes = nodes
+        self._run = fdm.run
+        self._set_ail = nodes["fcs/aileron-cmd-norm"].set_double_value
+        self._set_elev = nodes["fcs/elevator-cmd-norm"].set_double_value
+        self._set_thr = nodes["fcs/throttle-cmd-norm"].set_double_value
+        self._getters = tuple(nodes[p].get_double_value for p in _READ)
+        self._controls = None
+
     def _write_controls(self, c: Controls) -> None:
         roll = min(1.0, max(-1.0, c.roll))
         pitch = min(1.0, max(-1.0, c.pitch))
@@ -525,6 +542,7 @@ class Airframe:
     def _solve_trim(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
         """Solve (alpha, pitch, roll, duty) for udot = wdot = qdot = pdot = 0, wings level, gamma = 0."""
         lat, lon = self.origin.lat_deg, self.origin.lon_deg
+        self._new_fdm()  # the solve starts from a fresh model: the same inputs give the same trim
         saved = (self._wind, self._turb)
         self._wind, self._turb = (0.0, 0.0, 0.0), (0, 0.0, 0)
         self._apply_atmosphere(turbulence=False)
