@@ -61,6 +61,7 @@ class EmitterSpec:
     dT and eps (s). walk_speed_mps: 0 = static, else a random-waypoint walk in
     the area. channel: the 2.4 GHz channel it is heard on (the sniffer's one).
     height_m: antenna height above ground (a phone in a hand or pocket).
+    frames_per_scan: frames per transmission on the channel (0 = the model's).
     """
 
     mac: str
@@ -73,6 +74,7 @@ class EmitterSpec:
     walk_speed_mps: float = 0.0
     channel: int = 6
     height_m: float = 1.5
+    frames_per_scan: int = 0  # 0: the model's own (1 for 'paper', 1-3 for realistic); n: bursts of n frames
 
     def __post_init__(self):
         where = f"device {self.mac!r}"
@@ -87,6 +89,8 @@ class EmitterSpec:
             raise UserError(f"{where}: eirp_dbm must be in [-10, 36], got {self.eirp_dbm}")
         if not 0.0 <= self.walk_speed_mps <= 3.0:
             raise UserError(f"{where}: walk_speed_mps must be in [0, 3] (a walk), got {self.walk_speed_mps}")
+        if not 0 <= int(self.frames_per_scan) <= 8:
+            raise UserError(f"{where}: frames_per_scan must be in [0, 8], got {self.frames_per_scan}")
         if not 1 <= int(self.channel) <= 14:
             raise UserError(f"{where}: channel must be a 2.4 GHz channel 1-14, got {self.channel}")
 
@@ -190,7 +194,9 @@ class Emitter:
         dts = self._intervals(_BLOCK)
         scan_t = self._t_next_scan + np.concatenate(([0.0], np.cumsum(dts[:-1])))
         self._t_next_scan = float(scan_t[-1] + dts[-1])
-        if s.probe_model == "paper":
+        if s.frames_per_scan > 0:
+            n_burst = np.full(_BLOCK, int(s.frames_per_scan), dtype=np.int64)
+        elif s.probe_model == "paper":
             n_burst = np.ones(_BLOCK, dtype=np.int64)
         else:
             n_burst = rng.integers(1, 4, size=_BLOCK)  # 1-3 frames on our channel per scan
