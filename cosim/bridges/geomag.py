@@ -1,11 +1,12 @@
 """Geomagnetic main field: IGRF-13 spherical-harmonic synthesis to degree 8.
 
 A HIL magnetometer must point where the real one would, so PX4's EKF (and the
-declination it looks up in its own WMM table) agrees with it. A tilted dipole
-is off by 10-20 degrees of declination in many places (Europe: about 4 deg);
-degree 8 brings the truncation error of the main field below about 0.2 deg of
-declination and about 200 nT of intensity at mid latitudes (crustal anomalies,
-degrees 14+, add up to about 0.5 deg locally; documented in docs/hil.md).
+declination it looks up in its own WMM table) agrees with it. Accuracy, measured
+against WMM-2020 on PX4's 10-degree grid (tests/test_hil_sensors.py): within
+0.41 deg of declination and 0.3 deg of inclination at every tested node, where
+a degree-1 tilted dipole is off by up to 19 deg (18 deg at 50N 10E). The real
+field adds crustal anomalies (degrees 14+) of about 0.5 deg locally, which no
+global model has; docs/hil.md says so.
 
 Coefficients: IGRF-13 (Alken et al. 2021, Earth Planets Space 73:49), epoch
 2020.0 main field g, h (nT) and the 2020-2025 secular variation (nT/yr), Schmidt
