@@ -8,20 +8,35 @@ import sys
 
 from cosim.errors import UserError
 
-# name -> (module, help). Each module has add_arguments(parser) and main(args) -> int.
+# name -> (module, add-arguments function, main function, help). Modules are
+# imported only when the parser is built, so `import cosim` stays cheap.
 COMMANDS = {
-    "sniff": ("cosim.sniff_cli", "print the probe requests of a pcap/pcapng capture as CSV"),
+    "run": ("cosim.commands", "run_arguments", "run_main", "fly one closed-loop mission and write a run folder"),
+    "batch": ("cosim.commands", "batch_arguments", "batch_main", "Monte Carlo over seeds: batch.json and figures"),
+    "check": ("cosim.commands", "check_arguments", "check_main", "validate a scenario and run the endurance budget"),
+    "vehicle": ("cosim.commands", "vehicle_arguments", "vehicle_main",
+                "serve the simulated aircraft as an ArduPlane-compatible MAVLink vehicle in real time"),
+    "search": ("cosim.commands", "search_arguments", "search_main",
+               "run the onboard mission against any MAVLink vehicle"),
+    "sniff": ("cosim.sniff_cli", "add_arguments", "main", "print the probe requests of a pcap/pcapng capture as CSV"),
+    "hil": ("cosim.bridges.cli", "add_arguments", "main",
+            "a real autopilot (PX4 HIL / ArduPilot SITL JSON) flies the JSBSim eBee"),
 }
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cosim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, (module_name, help_text) in COMMANDS.items():
-        module = importlib.import_module(module_name)
+    for name, (module_name, add_name, main_name, help_text) in COMMANDS.items():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != module_name:
+                raise
+            continue
         p = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        p.set_defaults(_main=module.main)
+        getattr(module, add_name)(p)
+        p.set_defaults(_main=getattr(module, main_name))
     return parser
 
 

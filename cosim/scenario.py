@@ -95,7 +95,7 @@ class GpsSpec:
 
 @dataclass(frozen=True)
 class PlannerSpec:
-    n_init: int = 3
+    n_init: int = 2  # the paper's ~3-minute scan of 1000 m x 1000 m: three legs
     n_candidates: int = 350
     lengthscale: float | None = 0.2  # on the area scaled to the unit square (the paper's l)
     sigma_noise: float | None = 4.47

@@ -32,7 +32,7 @@ channel:
   loss_curve_width_db: 3
 gps: {rate_hz: 5, sigma_m: 2.5}
 planner:
-  n_init: 3
+  n_init: 2
   n_candidates: 350
   hyperparams: {lengthscale: 0.2, sigma_noise: 4.47, sigma_f: 3.32}
   delta_m: 25
