@@ -140,6 +140,7 @@ class MavlinkVehicle:
         self._last_mission_index = self.autopilot.mission_index
         self._wind_ned = None
         self._state = None
+        self._t_s = vehicle.t_s
         self._send_home = True
 
     # ---------------------------------------------------------------- plumbing
@@ -153,7 +154,7 @@ class MavlinkVehicle:
     def _emit(self, raw: bytes) -> None:
         self.sent += 1
         for fn in self._hooks:
-            fn("out", raw, self.vehicle.t_s)
+            fn("out", raw, self._t_s)
         if self.transport is not None:
             self.transport.write(raw)
 
@@ -166,12 +167,12 @@ class MavlinkVehicle:
         return self._state
 
     def _boot_ms(self) -> int:
-        return int(round(self.vehicle.t_s * 1000.0))
+        return int(round(self._t_s * 1000.0))
 
     # ---------------------------------------------------------------- the tick
     def tick(self) -> None:
         """Handle what arrived, then send every message due at the vehicle's current time."""
-        t_s = self.vehicle.t_s
+        t_s = self._t_s = self.vehicle.t_s
         self._state = None
         if self.transport is not None:
             data = self.transport.read()
@@ -241,7 +242,7 @@ class MavlinkVehicle:
         m = self._mav
         if name == "GLOBAL_POSITION_INT":
             s = self._st()
-            e, n, u = self.ekf.estimate(self.vehicle.t_s, s.east_m, s.north_m, s.up_m)
+            e, n, u = self.ekf.estimate(self._t_s, s.east_m, s.north_m, s.up_m)
             lat, lon = self._offset_latlon_e7(s, e - s.east_m, n - s.north_m)
             alt = self.origin.alt_m + u
             vn, ve, vd = s.vel_ned_mps
@@ -290,7 +291,7 @@ class MavlinkVehicle:
             # ArduPilot: direction = degrees(atan2(-wind.y, -wind.x)): where the wind comes FROM.
             self._send(m.wind_encode(math.degrees(math.atan2(-we, -wn)) % 360.0, math.hypot(wn, we), wd))
         elif name == "SYSTEM_TIME":
-            self._send(m.system_time_encode(int(round((LOG_EPOCH_S + self.vehicle.t_s) * 1e6)), self._boot_ms()))
+            self._send(m.system_time_encode(int(round((LOG_EPOCH_S + self._t_s) * 1e6)), self._boot_ms()))
         elif name == "MISSION_CURRENT":
             total = len(self._mission_items)
             seq = self.autopilot.mission_index + 1 if total else 0
@@ -307,7 +308,7 @@ class MavlinkVehicle:
             he, hn = self.autopilot.home_en
             lat, lon, alt = self._latlon_e7(he, hn, self.home_up_m)
             self._send(m.home_position_encode(lat, lon, int(round(alt * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
-                                              0.0, 0.0, 0.0, int(round(self.vehicle.t_s * 1e6))))
+                                              0.0, 0.0, 0.0, int(round(self._t_s * 1e6))))
         elif name == "AUTOPILOT_VERSION":
             caps = (mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
