@@ -309,3 +309,12 @@ def test_written_properties_are_verified_at_load(monkeypatch):
 def test_every_written_property_exists_in_the_loaded_model(af):
     pm = af.fdm.get_property_manager()
     assert all(pm.hasNode(p) for p in airframe_mod._WRITTEN)
+
+
+def test_jsbsim_prints_nothing(capfd):
+    x = Airframe(ORIGIN)
+    x.set_wind(5.0, 30.0, "light", seed=1)
+    x.reset(0.0, 0.0, 100.0, 0.0, 16.5)
+    x.step(Controls(0.0, 0.0, 0.5), 120)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""

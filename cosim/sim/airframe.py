@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import jsbsim
@@ -200,12 +200,19 @@ _READ = (
     "atmosphere/P-psf",
     "atmosphere/T-R",
     "atmosphere/rho-slugs_ft3",
+)
+# Read by the trim solver and at load only.
+_READ_OTHER = (
     "inertia/mass-slugs",
     "accelerations/udot-ft_sec2",
     "accelerations/wdot-ft_sec2",
     "accelerations/qdot-rad_sec2",
     "accelerations/pdot-rad_sec2",
 )
+
+_TWO_PI = 2.0 * math.pi
+_new_object = object.__new__
+_STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(AirframeState))
 
 # Trim cache shared by all Airframe instances of one model file:
 # (model xml path, airspeed mm/s, altitude dm) -> TrimPoint.
@@ -254,8 +261,10 @@ class Airframe:
             d = np.zeros(3)
             d[k] = 1000.0
             cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
-        self._r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
-        self._x0 = x0
+        r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
+        self._r_en = tuple(float(v) for v in r_enu[:2].ravel())  # east and north rows, plain floats
+        self._x0 = tuple(float(v) for v in x0)
+        self._ground_alt_m = float(origin.alt_m)
         self._supply_v = MOTOR_MAX_VOLTS
         self._controls: Controls | None = None
         self._t0_s = 0.0
@@ -398,36 +407,40 @@ class Airframe:
 
     @property
     def state(self) -> AirframeState:
-        """The current state, read from JSBSim (about 36 property reads)."""
+        """The current state, read from JSBSim (32 cached property nodes, ~5 us)."""
         (lat, lon, h_ft, ex, ey, ez, vn, ve, vd, phi, theta, psi, p, q, r, fx, fy, fz, vt, vg, alpha, beta,
-         wn, we, wd, i_w, rpm, thrust, thr_pos, p_psf, t_r, rho, m_slug, _ud, _wd, _qd, _pd) = [g() for g in self._getters]
-        dx = ex * FT_M - self._x0[0]
-        dy = ey * FT_M - self._x0[1]
-        dz = ez * FT_M - self._x0[2]
-        rm = self._r_enu
-        east = rm[0, 0] * dx + rm[0, 1] * dy + rm[0, 2] * dz
-        north = rm[1, 0] * dx + rm[1, 1] * dy + rm[1, 2] * dz
+         wn, we, wd, i_w, rpm, thrust, thr_pos, p_psf, t_r, rho) = [g() for g in self._getters]
+        x0, y0, z0 = self._x0
+        dx = ex * FT_M - x0
+        dy = ey * FT_M - y0
+        dz = ez * FT_M - z0
+        r00, r01, r02, r10, r11, r12 = self._r_en
         alt = h_ft * FT_M
-        k = LBF_N / (m_slug * SLUG_KG)  # lbf -> specific force m/s^2
+        k = self._lbf_to_mps2
         v_w = thr_pos * MOTOR_MAX_VOLTS
         supply = self._supply_v
         # ESC conserves power: supply current = winding power / supply voltage.
         i_supply = (v_w * i_w / supply) if supply > 0.0 else 0.0
-        return AirframeState(
-            t_s=self._fdm.get_sim_time() - self._t0_s,
-            lat_deg=lat, lon_deg=lon, alt_m=alt,
-            east_m=float(east), north_m=float(north), up_m=alt - self.origin.alt_m,
-            vel_ned_mps=(vn * FT_M, ve * FT_M, vd * FT_M),
-            roll_rad=phi, pitch_rad=theta, yaw_rad=psi % (2.0 * math.pi),
-            p_radps=p, q_radps=q, r_radps=r,
-            accel_body_mps2=(fx * k, fy * k, fz * k),
-            airspeed_mps=vt * FT_M, groundspeed_mps=vg * FT_M, climb_rate_mps=-vd * FT_M,
-            alpha_rad=alpha, beta_rad=beta,
-            wind_ned_mps=(wn * FT_M, we * FT_M, wd * FT_M),
-            motor_current_a=i_supply, motor_voltage_v=supply, motor_rpm=rpm,
-            pressure_pa=p_psf * PSF_PA, temperature_k=t_r * (5.0 / 9.0), air_density_kgpm3=rho * SLUGFT3_KGM3,
-            winding_current_a=i_w, winding_voltage_v=v_w, thrust_n=thrust * LBF_N,
+        values = (
+            self._fdm.get_sim_time() - self._t0_s,
+            lat, lon, alt,
+            r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, alt - self._ground_alt_m,
+            (vn * FT_M, ve * FT_M, vd * FT_M),
+            phi, theta, psi % _TWO_PI,
+            p, q, r,
+            (fx * k, fy * k, fz * k),
+            vt * FT_M, vg * FT_M, -vd * FT_M,
+            alpha, beta,
+            (wn * FT_M, we * FT_M, wd * FT_M),
+            i_supply, supply, rpm,
+            p_psf * PSF_PA, t_r * (5.0 / 9.0), rho * SLUGFT3_KGM3,
+            i_w, v_w, thrust * LBF_N,
         )
+        # Fill the frozen slots directly: 2x faster than the generated __init__.
+        st = _new_object(AirframeState)
+        for setter, v in zip(_STATE_SETTERS, values):
+            setter(st, v)
+        return st
 
     @property
     def fdm(self) -> jsbsim.FGFDMExec:
@@ -451,7 +464,7 @@ class Airframe:
         missing = [p for p in _WRITTEN if not pm.hasNode(p)]
         if missing:
             raise UserError(f"aircraft {model!r}: JSBSim has no writable property {', '.join(missing)}")
-        nodes = {p: pm.get_node(p, False) for p in _WRITTEN + _READ}
+        nodes = {p: pm.get_node(p, False) for p in _WRITTEN + _READ + _READ_OTHER}
         for p, node in nodes.items():
             if node is None:
                 raise UserError(f"aircraft {model!r}: JSBSim has no property {p!r}")
@@ -463,6 +476,8 @@ class Airframe:
         self._set_elev = nodes["fcs/elevator-cmd-norm"].set_double_value
         self._set_thr = nodes["fcs/throttle-cmd-norm"].set_double_value
         self._getters = tuple(nodes[p].get_double_value for p in _READ)
+        # Mass is constant (electric: no fuel burn): lbf -> specific force in m/s^2.
+        self._lbf_to_mps2 = LBF_N / (nodes["inertia/mass-slugs"].get_double_value() * SLUG_KG)
         self._controls = None
 
     def _write_controls(self, c: Controls) -> None:
