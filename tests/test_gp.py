@@ -6,6 +6,7 @@ from scipy.optimize import approx_fprime
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from cosim.errors import UserError
 from cosim.onboard.gp import (JITTER_REL, GaussianProcess, Hyper, cholesky_append, fit_hyperparameters,
                               log_marginal_likelihood, noisy_cholesky, predict, se_kernel)
 
@@ -175,3 +176,44 @@ def test_bad_hyperparameters_raise():
         Hyper(100.0, 0.0, 1.0)
     with pytest.raises(ValueError, match="lengthscale_m"):
         Hyper(float("nan"), 1.0, 1.0)
+
+
+def _fit_tool():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "fit_hyperparams.py"
+    spec = importlib.util.spec_from_file_location("fit_hyperparams_tool", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fit_tool_grid_maximum_agrees_with_ml_fit(tmp_path, capsys):
+    import json
+
+    tool = _fit_tool()
+    data = tool.generate_survey(np.random.default_rng(1))
+    csv_path = tmp_path / "survey.csv"
+    np.savetxt(csv_path, data, delimiter=",", header="east_m,north_m,rssi_dbm", comments="", fmt="%.3f")
+    png = tmp_path / "fig7.png"
+    assert tool.main(["--survey", str(csv_path), "--grid", "9", "--png", str(png), "--seed", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 10_000
+    ml, grid = out["ml"], out["grid_max_lml"]
+    # the grid's best cell neighbours the continuous ML optimum (9 log-spaced cells per axis)
+    assert abs(np.log(grid["lengthscale_scaled"] / ml["lengthscale_scaled"])) < np.log(50) / 8 * 1.01
+    assert abs(np.log(grid["sigma_f"] / ml["sigma_f"])) < np.log(30) / 8 * 1.01
+    assert grid["lml"] <= ml["lml"] + 1e-6
+    # the likelihood's choice also predicts held-out data well (the paper's point in Fig. 7)
+    assert grid["mse_db2"] <= 1.15 * out["grid_min_mse"]["mse_db2"]
+
+
+def test_fit_tool_bad_survey_is_a_user_error(tmp_path, capsys):
+    tool = _fit_tool()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("east_m,north_m\n1,2\n")
+    assert tool.main(["--survey", str(bad), "--png", str(tmp_path / "x.png")]) == 2
+    assert "missing column" in capsys.readouterr().err
+    with pytest.raises(UserError, match="cannot read survey"):
+        tool.read_survey(tmp_path / "nope.csv")

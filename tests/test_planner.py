@@ -128,6 +128,35 @@ def test_single_device_found_with_paper_parameters(seed):
     assert planner.decisions[-1].kind == "done"
 
 
+def test_single_device_statistics_over_twenty_runs():
+    """Paper: within 5 min 10-30 frames, error under 100 m, mean about 50 m (1000 runs)."""
+    errs, t_done, heard = [], [], []
+    for seed in range(300, 320):
+        rng = np.random.default_rng(seed)
+        phones = _phones(rng, 1)
+        planner = Planner(Area(1000.0, 1000.0), PlannerParams(), np.random.default_rng(seed))
+        t, h = fly(planner, phones, rng)
+        est = planner.estimates[phones[0].mac]
+        errs.append(np.hypot(est.east_m - phones[0].pos[0], est.north_m - phones[0].pos[1]))
+        t_done.append(t)
+        heard.append(h)
+    assert 10 <= np.median(heard) <= 30  # the world is as sparse as the paper's
+    assert np.mean(errs) < 50.0 and np.max(errs) < 100.0, np.round(errs)
+    assert np.median(t_done) < 900.0
+
+
+def test_online_hyperparameter_fit_runs_and_finds():
+    rng = np.random.default_rng(21)
+    phones = _phones(rng, 1)
+    params = PlannerParams(fit_hyperparams=True, fit_min_n=15, fit_every=5)
+    planner = Planner(Area(1000.0, 1000.0), params, np.random.default_rng(22))
+    fly(planner, phones, rng)
+    gp = planner._devices[phones[0].mac].gp
+    assert gp.hyper != planner.hyper  # re-fitted at least once
+    est = planner.estimates[phones[0].mac]
+    assert np.hypot(est.east_m - phones[0].pos[0], est.north_m - phones[0].pos[1]) < 100.0
+
+
 def test_same_seed_same_decisions():
     runs = []
     for _ in range(2):
