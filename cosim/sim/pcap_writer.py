@@ -82,7 +82,7 @@ def write_pcap_packets(path: str | Path, packets: Iterable[tuple[float, bytes]],
     rec = struct.Struct(e + "IIII")
     n = 0
     with open(path, "wb") as fh:
-        fh.write(struct.pack(e + "IHHiII", magic, 2, 4, 0, 0, snaplen, linktype))
+        fh.write(struct.pack(e + "IHHiIII", magic, 2, 4, 0, 0, snaplen, linktype))
         for t_s, data in packets:
             sec, frac = _split_time(t_s, ticks)
             fh.write(rec.pack(sec, frac, len(data), len(data)))
