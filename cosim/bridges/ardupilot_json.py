@@ -33,7 +33,7 @@ import time
 from dataclasses import dataclass
 
 from cosim.bridges.errors import BridgeError
-from cosim.bridges.mapping import ActuatorMapping
+from cosim.bridges.mapping import SAFE, ActuatorMapping
 
 log = logging.getLogger(__name__)
 
@@ -153,6 +153,7 @@ class ArduPilotJsonBridge:
         self.last_frame_count: int | None = None
         self.frame_rate_hz: int | None = None
         self.peer = None
+        self.demand = SAFE  # what the last frame commanded (after the safety rules)
 
     def close(self) -> None:
         self.sock.close()
@@ -203,8 +204,9 @@ class ArduPilotJsonBridge:
             if self.stats.unsafe_frames <= self.MAX_LOGGED_BAD:
                 log.warning("ArduPilot JSON bridge: frame %d has unusable PWM on the mapped channels %s; "
                             "throttle 0, surfaces neutral", frame.frame_count, frame.pwm_us[:self.mapping.max_channel])
+        self.demand = demand or SAFE
         tw = time.perf_counter_ns()
-        self.world.advance(frame.frame_rate_hz, demand)
+        self.world.advance(frame.frame_rate_hz, self.demand)
         self.stats.world_ns += time.perf_counter_ns() - tw
         battery = self.world.battery if self.send_battery else None
         out = encode_state_json(self.world.t_s, self.world.state, self.world.position_ned_m(), battery)
