@@ -1,6 +1,6 @@
 """Benchmark the JSBSim eBee and its wrapper; prints one JSON object.
 
-    python tools/bench_airframe.py [--seconds 600]
+    python tools/bench_airframe.py [--seconds 600] [--repeat 3]
 
 Figures (all on the same model, same process):
 - bare_run_steps_per_s: fdm.run() alone, trimmed cruise, no Python around it;
@@ -13,7 +13,8 @@ Figures (all on the same model, same process):
   fdm.get_property_value, reads per second;
 - reset_ms (cached trim) and trim_solve_ms (first reset at a new speed);
 - every flight timing flies 30 s blocks from a fresh trimmed reset (untimed);
-- *_realtime_factor = steps per second / 120 Hz.
+- *_realtime_factor = steps per second / 120 Hz;
+- the model's cruise power, stall speed and maximum level speed (trim-based).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ def _rate(fn, n: int, reset=None) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=600.0, help="simulated seconds per timing (default 600)")
+    ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds, best kept (default 3)")
     args = ap.parse_args(argv)
     n_steps = int(args.seconds * Airframe.RATE_HZ)
 
@@ -107,21 +109,37 @@ def main(argv=None) -> int:
     def again():
         af.reset(0.0, 0.0, 100.0, 0.0, 15.8)
 
-    result = {}
-    result["bare_run_steps_per_s"] = _rate(bare, n_steps, again)
-    result["wrapper_steps_per_s"] = _rate(wrapper, n_steps, again)
-    result["wrapper_with_state_steps_per_s"] = _rate(wrapper_state, n_steps, again)
-    result["state_reads_per_s"] = _rate(state, 50000)
-    result["prop_getitem_reads_per_s"] = _rate(getitem, 200000)
-    result["prop_node_reads_per_s"] = _rate(nodeget, 200000)
-    result["prop_get_property_value_reads_per_s"] = _rate(gpv, 200000)
+    # Best of `repeat` interleaved rounds: the machine is shared, the best round is the least disturbed.
+    timings = {
+        "bare_run_steps_per_s": (bare, n_steps, again),
+        "wrapper_steps_per_s": (wrapper, n_steps, again),
+        "wrapper_with_state_steps_per_s": (wrapper_state, n_steps, again),
+        "state_reads_per_s": (state, 50000, None),
+        "prop_getitem_reads_per_s": (getitem, 200000, None),
+        "prop_node_reads_per_s": (nodeget, 200000, None),
+        "prop_get_property_value_reads_per_s": (gpv, 200000, None),
+    }
+    result = {k: 0.0 for k in timings}
+    for _ in range(args.repeat):
+        for k, (fn, n, rst) in timings.items():
+            result[k] = max(result[k], _rate(fn, n, rst))
     result["reset_ms"] = reset_ms
     result["trim_solve_ms"] = trim_solve_ms
     for k in ("bare_run", "wrapper", "wrapper_with_state"):
         result[f"{k}_realtime_factor"] = result[f"{k}_steps_per_s"] / Airframe.RATE_HZ
     result["wrapper_fraction_of_bare"] = result["wrapper_with_state_steps_per_s"] / result["bare_run_steps_per_s"]
+    # Model performance figures (level trims, 100 m above a 400 m ground, ISA).
+    alt_m = 500.0
+    s = af.reset(0.0, 0.0, 100.0, 0.0, 15.8)
+    result["cruise_15.8_power_w"] = s.motor_current_a * s.motor_voltage_v
+    result["cruise_15.8_trim_alpha_deg"] = af.trim.alpha_rad * 57.29577951308232
+    result["cruise_15.8_throttle"] = af.trim.throttle_at_max_volts
+    result["stall_speed_mps"] = af.stall_speed_mps(alt_m)
+    result["max_level_speed_mps_12.6V"] = af.max_level_speed_mps(alt_m, 12.6)
+    result["max_level_speed_mps_11.1V"] = af.max_level_speed_mps(alt_m, 11.1)
     result = {k: round(v, 4) if isinstance(v, float) else v for k, v in result.items()}
     result["simulated_s_per_timing"] = args.seconds
+    result["repeat"] = args.repeat
     result["machine"] = f"{platform.machine()}, Python {platform.python_version()}"
     print(json.dumps(result, indent=2))
     return 0

@@ -444,7 +444,7 @@ class Airframe:
 
     @property
     def fdm(self) -> jsbsim.FGFDMExec:
-        """The underlying JSBSim executive (for benchmarks and tests)."""
+        """The underlying JSBSim executive (benchmarks, tests). A fresh one after every reset()."""
         return self._fdm
 
     # ------------------------------------------------------------------ internals
