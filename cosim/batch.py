@@ -51,7 +51,8 @@ def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
 
 def aggregate(summaries: list[dict], scenario: Scenario, step_s: float = 10.0) -> dict:
     """The batch statistics of issue 5 from the runs' summaries."""
-    horizon = max(max(p[0] for p in s["error_vs_time"]) for s in summaries if s["error_vs_time"])
+    # The grid spans the search budget (a run that converged early holds its final estimate).
+    horizon = max([scenario.budget.search_s] + [s["error_vs_time"][-1][0] for s in summaries if s["error_vs_time"]])
     grid = np.arange(0.0, horizon + step_s / 2, step_s)
     errors = np.empty((len(summaries), grid.size))
     for i, s in enumerate(summaries):

@@ -1,0 +1,45 @@
+import json
+
+import pytest
+
+from cosim.batch import aggregate, run_batch
+from cosim.scenario import load_scenario
+from tests.test_cosim import SMALL
+
+
+def test_batch_runs_seeds_in_parallel_and_aggregates(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL.replace("position: [420, 180]", "position: random"))
+    b = run_batch(str(p), tmp_path / "b", runs=3, jobs=2, overrides=("budget.search_s=240",), progress=False)
+    on_disk = json.loads((tmp_path / "b" / "batch.json").read_text())
+    assert on_disk["runs"] == 3 and on_disk["seeds"] == [4, 5, 6]
+    for key in ("t_s", "mean_error_m", "std_error_m", "median_final_error_m", "p90_final_error_m",
+                "converged_fraction", "reserve_violations"):
+        assert key in on_disk
+    assert len(b["t_s"]) == len(b["mean_error_m"]) == len(b["std_error_m"])
+    assert b["t_s"][-1] >= 240.0
+    assert (tmp_path / "b" / "error_bar.png").stat().st_size > 0
+    assert (tmp_path / "b" / "trajectories.png").stat().st_size > 0
+    # Each run is the same run `cosim run` would make with that seed.
+    run = json.loads((tmp_path / "b" / "run_00005" / "summary.json").read_text())
+    assert run["seed"] == 5
+
+
+def _summary(seed, evt, final, terminated="converged", kept=True):
+    return {"seed": seed, "error_vs_time": evt, "terminated": terminated, "sim_time_s": evt[-1][0],
+            "devices": [{"error_m": final, "time_to_fix_s": evt[-1][0], "n_frames": 10}],
+            "energy": {"reserve_kept": kept}}
+
+
+def test_aggregate_holds_the_final_estimate_after_a_run_ends(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    scenario = load_scenario(p, ["budget.search_s=60"])
+    a = _summary(1, [[0, 300.0], [10, 100.0], [20, 10.0]], 10.0)
+    b = _summary(2, [[0, 300.0], [10, 200.0], [20, 50.0], [30, 30.0]], 30.0, "budget", kept=False)
+    agg = aggregate([a, b], scenario)
+    assert agg["t_s"] == [0.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0]
+    assert agg["mean_error_m"] == [300.0, 150.0, 30.0, 20.0, 20.0, 20.0, 20.0]
+    assert agg["std_error_m"][3] == pytest.approx(10.0)
+    assert agg["converged_fraction"] == 0.5 and agg["reserve_violations"] == 1
+    assert agg["median_final_error_m"] == 20.0
