@@ -318,3 +318,19 @@ def test_jsbsim_prints_nothing(capfd):
     x.step(Controls(0.0, 0.0, 0.5), 120)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+def test_a_trim_solve_mid_flight_leaves_the_flight_untouched(af):
+    _, c = trimmed(af)
+    straight = fly(af, c, 2.0)
+    _, c = trimmed(af)
+    fly(af, c, 1.0)
+    af.trim_point(13.37, 777.0)  # a new trim: solved on its own model
+    assert fly(af, c, 1.0) == straight
+
+
+def test_reset_rejects_non_numbers_and_heights_below_ground(af):
+    with pytest.raises(UserError, match="heading_deg"):
+        af.reset(0.0, 0.0, 100.0, "north", CRUISE)
+    with pytest.raises(UserError, match="up_m"):
+        af.reset(0.0, 0.0, -5.0, 0.0, CRUISE)

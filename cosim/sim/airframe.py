@@ -211,12 +211,25 @@ _READ_OTHER = (
 )
 
 _TWO_PI = 2.0 * math.pi
+# Attributes that bind an Airframe to its current FGFDMExec (saved around a trim solve).
+_BINDINGS = ("_fdm", "_nodes", "_run", "_set_ail", "_set_elev", "_set_thr", "_getters", "_lbf_to_mps2",
+             "_controls", "_supply_v", "_wind", "_turb")
 _new_object = object.__new__
 _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(AirframeState))
 
 # Trim cache shared by all Airframe instances of one model file:
 # (model xml path, airspeed mm/s, altitude dm) -> TrimPoint.
 _TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
+
+
+def _check_finite(name: str, value: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise UserError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise UserError(f"{name} must be a finite number, got {value!r}")
+    return v
 
 
 def _check_positive_finite(name: str, value: float) -> float:
@@ -279,27 +292,24 @@ class Airframe:
 
     def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float, airspeed_mps: float) -> AirframeState:
         """Start airborne, wings level, trimmed for level flight at airspeed_mps (true)."""
-        for name, v in (("east_m", east_m), ("north_m", north_m), ("up_m", up_m), ("heading_deg", heading_deg)):
-            if not math.isfinite(float(v)):
-                raise UserError(f"{name} must be finite, got {v!r}")
+        east_m, north_m, heading_deg = (_check_finite(n, v) for n, v in
+                                        (("east_m", east_m), ("north_m", north_m), ("heading_deg", heading_deg)))
+        up_m = _check_positive_finite("up_m (height above the ground)", up_m)
         airspeed_mps = _check_positive_finite("airspeed_mps", airspeed_mps)
-        if float(up_m) <= 0.0:
-            raise UserError(f"up_m must be above the ground (> 0), got {up_m!r}")
-        alt_m = self.origin.alt_m + float(up_m)
+        alt_m = self.origin.alt_m + up_m
         trim = self.trim_point(airspeed_mps, alt_m)
         if trim.residual > self.TRIM_TOL:
             raise UserError(f"airspeed_mps {airspeed_mps!r} cannot be flown level at {float(up_m):g} m: "
                             f"no trim (the eBee flies between about {self.stall_speed_mps(alt_m):.1f} m/s "
                             f"and {self.max_level_speed_mps(alt_m):.1f} m/s)")
-        lat, lon, _ = self.origin.to_geodetic(float(east_m), float(north_m), float(up_m))
+        lat, lon, _ = self.origin.to_geodetic(east_m, north_m, up_m)
         self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps)
         self.trim = trim
         controls = Controls(trim.roll, trim.pitch, min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / self._supply_v))
-        ic = (lat, lon, alt_m, math.radians(float(heading_deg)) % (2 * math.pi), airspeed_mps, trim.alpha_rad)
+        ic = (lat, lon, alt_m, math.radians(heading_deg) % _TWO_PI, airspeed_mps, trim.alpha_rad)
         self._new_fdm()
         self._settle(ic, controls)
         self._apply_atmosphere(turbulence=True)
-        self._gust_active_until = -1.0
         self._t0_s = self._fdm.get_sim_time()
         return self.state
 
@@ -556,8 +566,18 @@ class Airframe:
 
     def _solve_trim(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
         """Solve (alpha, pitch, roll, duty) for udot = wdot = qdot = pdot = 0, wings level, gamma = 0."""
+        # The solve runs on its own freshly loaded model (the same inputs give the same
+        # trim) and leaves the flight in progress untouched.
+        bound = {k: getattr(self, k) for k in _BINDINGS}
+        try:
+            return self._solve_trim_fresh(airspeed_mps, alt_m)
+        finally:
+            for k, v in bound.items():
+                setattr(self, k, v)
+
+    def _solve_trim_fresh(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
         lat, lon = self.origin.lat_deg, self.origin.lon_deg
-        self._new_fdm()  # the solve starts from a fresh model: the same inputs give the same trim
+        self._new_fdm()
         saved = (self._wind, self._turb)
         self._wind, self._turb = (0.0, 0.0, 0.0), (0, 0.0, 0)
         self._apply_atmosphere(turbulence=False)
