@@ -1,0 +1,75 @@
+"""`cosim search` over real UDP against `cosim vehicle`: the onboard mission as it would fly SITL.
+
+The simulated ArduPlane serves on 127.0.0.1 at 40x real time in a thread; the
+onboard mission connects by URL, with frames synthesised from the position the
+vehicle reports (sim:). Bounded in simulated and wall time (the wall limit is a
+hang guard only; nothing is asserted about speed).
+"""
+
+import json
+import socket
+import threading
+
+import pytest
+
+from cosim.cli import main as cli_main
+from cosim.errors import UserError
+from cosim.scenario import load_scenario
+from cosim.search import run_search
+from cosim.sim.mavlink_vehicle import run_realtime
+from cosim.world import World
+from tests.test_cosim import SMALL
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_search_against_the_served_vehicle_over_udp(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    scenario = load_scenario(p, ["budget.search_s=240"])
+    world = World(scenario)
+    port = free_udp_port()
+    stop = threading.Event()
+    errors = []
+
+    def serve():
+        try:
+            run_realtime(world.mav, f"udpin:127.0.0.1:{port}", speedup=40.0, duration_s=900.0, stop=stop.is_set)
+        except Exception as exc:
+            errors.append(exc)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    try:
+        summary = run_search(scenario, f"udpout:127.0.0.1:{port}", f"sim:{p}", tmp_path / "out",
+                             connect_timeout_s=10.0, max_wall_s=60.0)
+    finally:
+        stop.set()
+        thread.join(timeout=10.0)
+    assert not errors, errors
+    assert summary["vehicle"] == "ardupilot"
+    assert summary["terminated"] in ("converged", "budget"), summary["failures"]
+    assert summary["devices"], "the mission heard and estimated the phone"
+    dev = summary["devices"][0]
+    assert dev["mac"] == "3c:28:6d:00:00:01" and dev["n_frames"] >= 5
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["terminated"] == summary["terminated"]
+    assert (tmp_path / "out" / "flight.tlog").stat().st_size > 10_000
+
+
+def test_a_vehicle_that_never_answers_is_a_clear_error(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    port = free_udp_port()
+    with pytest.raises(UserError, match=r"no MAVLink vehicle answered .* within 1 s"):
+        run_search(load_scenario(p), f"udpout:127.0.0.1:{port}", f"sim:{p}", tmp_path / "out", connect_timeout_s=1.0)
+    # What was opened is still there and readable.
+    assert (tmp_path / "out" / "track.csv").read_text().startswith("t_s,")
+
+
+def test_search_cli_needs_a_scenario_for_pcap(tmp_path, capsys):
+    assert cli_main(["search", "--connect", "udpout:127.0.0.1:9", "--sniffer", "pcap:x.pcap"]) == 2
+    assert "--scenario is needed" in capsys.readouterr().err
