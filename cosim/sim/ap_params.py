@@ -26,6 +26,9 @@ class AutopilotParams:
     airspeed_min_mps: float = 12.0       # ARSPD_FBW_MIN: floor, raised by sqrt(load factor) in turns
     airspeed_max_mps: float = 25.0       # ARSPD_FBW_MAX
     scaling_speed_mps: float = 15.8      # SCALING_SPEED: speed the rate-loop gains are tuned at
+    min_groundspeed_mps: float = 5.0     # MIN_GNDSPD_CM: airspeed demand raised to keep this much
+                                         # ground speed into the wind (ArduPlane default 0; an eBee-like
+                                         # wing in 12 m/s wind + gusts needs it not to be blown away)
     # --- attitude limits ---
     bank_limit_deg: float = 42.0         # LIM_ROLL_CD
     pitch_max_deg: float = 20.0          # LIM_PITCH_MAX
@@ -90,7 +93,7 @@ class AutopilotParams:
 # SI ranges checked on construction (field -> (lo, hi)).
 _SI_RANGES = {
     "trim_airspeed_mps": (3.0, 60.0), "airspeed_min_mps": (3.0, 60.0), "airspeed_max_mps": (3.0, 80.0),
-    "scaling_speed_mps": (3.0, 60.0),
+    "scaling_speed_mps": (3.0, 60.0), "min_groundspeed_mps": (0.0, 30.0),
     "bank_limit_deg": (10.0, 65.0), "pitch_max_deg": (0.0, 45.0), "pitch_min_deg": (-45.0, 0.0),
     "navl1_period_s": (1.0, 60.0), "navl1_damping": (0.6, 1.0),
     "wp_radius_m": (1.0, 1000.0), "wp_loiter_rad_m": (-5000.0, 5000.0), "rtl_radius_m": (-5000.0, 5000.0),
@@ -112,6 +115,7 @@ PARAM_TABLE: dict[str, tuple[str, float]] = {
     "ARSPD_FBW_MIN": ("airspeed_min_mps", 1.0),
     "ARSPD_FBW_MAX": ("airspeed_max_mps", 1.0),
     "SCALING_SPEED": ("scaling_speed_mps", 1.0),
+    "MIN_GNDSPD_CM": ("min_groundspeed_mps", 100.0),
     "LIM_ROLL_CD": ("bank_limit_deg", 100.0),
     "LIM_PITCH_MAX": ("pitch_max_deg", 100.0),
     "LIM_PITCH_MIN": ("pitch_min_deg", 100.0),

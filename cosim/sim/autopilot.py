@@ -7,6 +7,10 @@ One tick, at RATE_HZ in simulation time (never the wall clock):
     TECS                        throttle and pitch demand           (tecs.py)
     roll / pitch rate loops     elevon roll / pitch commands        (attitude.py)
 
+Into a strong wind the airspeed demand is raised by any shortfall of the
+ground speed below MIN_GNDSPD_CM (as ArduPlane does), so a gust stronger than
+the cruise airspeed cannot blow the aircraft away.
+
 The airspeed floor: TECS never demands less than ARSPD_FBW_MIN * sqrt(n) where
 n = 1/cos(bank) is the load factor (stall speed grows with sqrt(n)), and at low
 speed with the throttle at the stop it gives speed priority (see tecs.py).
@@ -301,9 +305,14 @@ class Autopilot:
         # Stall speed grows with sqrt(load factor n = 1/cos(phi)): raise the floor in turns.
         cos_phi = math.cos(roll_rad)
         v_min = p.airspeed_min_mps / math.sqrt(cos_phi if cos_phi > 0.3 else 0.3)
+        # MIN_GNDSPD_CM: into a strong wind, fly faster through the air by the shortfall.
+        v_dem = self._airspeed_dem_mps
+        gs_short = p.min_groundspeed_mps - math.hypot(vel_e_mps, vel_n_mps)
+        if gs_short > 0.0:
+            v_dem += gs_short
         tecs = self._tecs
         tecs.update(dt_s, up_m, climb_rate_mps, airspeed_mps, accel_x_mps2, pitch_rad, roll_rad,
-                    c.up_dem_m, self._airspeed_dem_mps, v_min, p.airspeed_max_mps)
+                    c.up_dem_m, v_dem, v_min, p.airspeed_max_mps)
         # --- attitude loops ---
         v = airspeed_mps if airspeed_mps > 3.0 else 3.0
         s = p.scaling_speed_mps / v                               # attitude.scaler, inlined

@@ -232,26 +232,31 @@ def fly_loiter(wind_mps: float, wind_from_deg: float, radius_m: float, settle_s:
 
 
 # ---------------------------------------------------------------------------- speed
-def realtime_factors(sim_s: float = 120.0, seed: int = 0) -> tuple[float, float]:
+def realtime_factors(sim_s: float = 120.0, seed: int = 0, rounds: int = 6) -> tuple[float, float]:
     """(closed loop, bare JSBSim run()) simulated seconds per wall second, same model and process.
 
     Closed loop: Vehicle.step (airframe + autopilot + battery) loitering in a
-    12 m/s wind. Bare: the same model's FGFDMExec.run() alone, no I/O.
+    12 m/s wind. Bare: the same model's FGFDMExec.run() alone, no I/O. The
+    two are interleaved in `rounds` rounds of sim_s / rounds each and the best
+    round of each is kept (on a shared machine the slow rounds time the neighbours).
     """
-    n = int(sim_s * Airframe.RATE_HZ)
+    n = int(sim_s / rounds * Airframe.RATE_HZ)
     v = make_vehicle(wind_mps=12.0, seed=seed)
     v.autopilot.guided((0.0, 300.0), 100.0)
-    t0 = time.perf_counter()
-    v.step(n)
-    closed = sim_s / (time.perf_counter() - t0)
     af = Airframe(CARD_ORIGIN)
     af.reset(0.0, 0.0, CARD_UP_M, 0.0, CRUISE_AIRSPEED_MPS)
     run = af.fdm.run
-    t0 = time.perf_counter()
-    for _ in range(n):
-        run()
-    bare = sim_s / (time.perf_counter() - t0)
-    return closed, bare
+    closed_s, bare_s = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        v.step(n)
+        closed_s.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            run()
+        bare_s.append(time.perf_counter() - t0)
+    round_s = n / Airframe.RATE_HZ
+    return round_s / min(closed_s), round_s / min(bare_s)
 
 
 # ---------------------------------------------------------------------------- the card
@@ -283,7 +288,7 @@ def run_card(quick: bool = False, winds: list[float] | None = None, radius_m: fl
     endurance = endurance_extrapolated(cruise) if quick else endurance_flown(seed=seed)
     settle_s, measure_s = (90.0, 180.0) if quick else (120.0, 300.0)
     loiters = [fly_loiter(w, d, r, settle_s, measure_s, seed=seed) for w, d, r in cases]
-    closed_rtf, bare_rtf = realtime_factors(60.0 if quick else 120.0, seed)
+    closed_rtf, bare_rtf = realtime_factors(60.0 if quick else 120.0, seed, 3 if quick else 6)
     return {
         "cruise_airspeed_mps": round(cruise.airspeed_mean_mps, 3),
         "cruise_power_w": round(cruise.power_mean_w, 2),
