@@ -265,3 +265,24 @@ def test_messages_from_another_system_are_ignored_once_the_vehicle_is_known():
     assert isinstance(pos, tm.Position) and pos.t_s == 2.5 and pos.relative_alt_m == 80.0
     assert pos.vel_ned_mps == (1.0, -2.0, 0.0) and pos.heading_deg == 90.0
     assert link.vehicle_time_s == 2.5
+
+
+def test_waypoints_flown_as_successive_repositions():
+    from cosim.onboard.link import RepositionRoute
+
+    rig = Rig().connect()
+    legs_en = [(350.0, 150.0), (500.0, 450.0)]
+    route = RepositionRoute(rig.link, [ORIGIN.to_geodetic(e, n, 0.0)[:2] + (80.0,) for e, n in legs_en],
+                            acceptance_m=35.0, radius_m=60.0)
+    route.start()
+    commanded = []
+    t_end = rig.vehicle.t_s + 150.0
+    while rig.vehicle.t_s < t_end and not route.done:
+        for ev in rig.run(0.5):
+            if isinstance(ev, tm.Position):
+                route.update(ev)
+        commanded.append(route.index)
+    assert route.done and route.error is None and route.index == 1
+    assert commanded[0] == 0 and commanded[-1] == 1
+    assert rig.vehicle.autopilot.target_en == pytest.approx(legs_en[1], abs=0.1)
+    assert rig.link.mode == "GUIDED"

@@ -592,3 +592,67 @@ class Link:
             if not pending.done:
                 sleep(0.005)
         return pending
+
+
+class RepositionRoute:
+    """Fly waypoints as successive DO_REPOSITIONs instead of an uploaded mission.
+
+        route = RepositionRoute(link, [(lat_deg, lon_deg, relative_alt_m), ...], acceptance_m=30.0)
+        route.start()
+        for each Position event: route.update(event)
+
+    The aircraft is sent to waypoint k (GUIDED circles it at `radius_m`); once
+    it is within `radius_m + acceptance_m` of it (horizontal: it has reached
+    the circle), waypoint k+1 is commanded. After the last one it keeps
+    circling it (`done` = True). A small `radius_m` makes the corners tight.
+    A refused or unanswered reposition is re-issued up to `max_reissues`
+    times, then `error` says why and the route stops.
+    """
+
+    def __init__(self, link: Link, waypoints: list[tuple[float, float, float]], *,
+                 acceptance_m: float = 30.0, radius_m: float = 60.0, clockwise: bool = True, max_reissues: int = 3):
+        from cosim.geo import GeoOrigin  # local frames round each waypoint, for the distance test
+
+        if not waypoints:
+            raise ValueError("RepositionRoute needs at least one waypoint")
+        self.link = link
+        self.waypoints = list(waypoints)
+        self._frames = [GeoOrigin(lat, lon, 0.0) for lat, lon, _ in self.waypoints]
+        self.acceptance_m = acceptance_m
+        self.radius_m = radius_m
+        self.clockwise = clockwise
+        self.max_reissues = max_reissues
+        self.index = 0
+        self.pending: PendingCommand | None = None
+        self.reissues = 0
+        self.done = False
+        self.error: str | None = None
+
+    def _command(self) -> None:
+        lat, lon, alt = self.waypoints[self.index]
+        self.pending = self.link.reposition(lat, lon, alt, radius_m=self.radius_m, clockwise=self.clockwise)
+
+    def start(self) -> PendingCommand:
+        self._command()
+        return self.pending
+
+    def update(self, position: tm.Position) -> None:
+        """Advance on a Position event (call with every one)."""
+        if self.error is not None or self.pending is None:
+            return
+        if self.pending.done and not self.pending.accepted:
+            if self.reissues >= self.max_reissues:
+                self.error = f"route waypoint {self.index}: {self.pending.error}"
+                return
+            self.reissues += 1
+            self._command()
+            return
+        e, n, _ = self._frames[self.index].to_enu(position.lat_deg, position.lon_deg, 0.0)
+        if math.hypot(e, n) > self.radius_m + self.acceptance_m:
+            return
+        if self.index == len(self.waypoints) - 1:
+            self.done = True
+            return
+        self.index += 1
+        self.reissues = 0
+        self._command()

@@ -277,7 +277,10 @@ class MavlinkVehicle:
             sensors = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                        | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mavlink2.MAV_SYS_STATUS_SENSOR_GPS
                        | mavlink2.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mavlink2.MAV_SYS_STATUS_AHRS)
-            self._send(m.sys_status_encode(sensors, sensors, sensors, 200, b["voltage_mv"], b["current_ca"],
+            # GEOFENCE reported healthy (no breach) though not present, as ArduPilot does:
+            # ground stations read a present-but-unhealthy fence bit as a breach.
+            health = sensors | mavlink2.MAV_SYS_STATUS_GEOFENCE
+            self._send(m.sys_status_encode(sensors, sensors, health, 200, b["voltage_mv"], b["current_ca"],
                                            b["remaining_pct"], 0, 0, 0, 0, 0, 0))
         elif name == "BATTERY_STATUS":
             b = _battery_fields(self.vehicle.battery)
