@@ -8,7 +8,7 @@
 -->
 <brushless_dc_motor name="ebee_motor">
   <maxvolts> 12.6 </maxvolts>
-  <velocityconstant> 1500 </velocityconstant>
+  <velocityconstant> 1650 </velocityconstant>
   <coilresistance> 0.20 </coilresistance>
   <noloadcurrent> 0.5 </noloadcurrent>
 </brushless_dc_motor>
