@@ -286,3 +286,25 @@ def test_same_seed_same_bytes():
         return bytes(out)
     assert bytes_of(7) == bytes_of(7)
     assert bytes_of(7) != bytes_of(8)
+
+
+def test_garbage_and_malformed_commands_do_not_crash_it():
+    g = Gcs()
+    g.run(1.0)
+    g.end.write(b"\x00\xfd\xff garbage \xfe\x05\x01\x02" * 20)               # line noise...
+    g.end.write(bytes(300))                                                  # ...then an idle line
+    g.run(0.2)
+    nan = float("nan")
+    assert g.command(mavlink2.MAV_CMD_DO_SET_MODE, 1, nan).result == mavlink2.MAV_RESULT_DENIED
+    assert g.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, nan, 1e5).result == mavlink2.MAV_RESULT_DENIED
+    g.mav.command_int_send(1, 1, 99, mavlink2.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 60, 0, 465000000, 66000000, 80)
+    ack = g.of("COMMAND_ACK", g.run(1.0))[0]
+    assert ack.result == mavlink2.MAV_RESULT_DENIED                          # unknown frame
+    g.mav.param_set_send(1, 1, b"WP_LOITER_RAD", nan, mavlink2.MAV_PARAM_TYPE_REAL32)
+    (v,) = g.of("PARAM_VALUE", g.run(0.5))
+    assert v.param_value == pytest.approx(60.0)                              # refused, old value kept
+    g.mav.command_long_send(1, 1, mavlink2.MAV_CMD_DO_SET_MODE, 0, 1, 15, 0, 0, 0, 0, 0)
+    g.run(0.5)
+    g.mav.mission_item_int_send(1, 1, 0, 99, mavlink2.MAV_CMD_NAV_WAYPOINT, 2, 1, 0, 0, 0, 0, 465000000, 66000000, 80)
+    assert g.of("MISSION_ACK", g.run(0.5))[0].type == mavlink2.MAV_MISSION_INVALID
+    assert len(g.of("HEARTBEAT", g.run(2.0))) == 2                           # still alive

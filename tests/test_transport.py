@@ -91,3 +91,31 @@ def test_a_vehicle_that_never_answers_is_a_user_error_after_the_timeout():
     with pytest.raises(UserError, match=f"no MAVLink vehicle answered on udpout:127.0.0.1:{port} within 0.3 s"):
         link.wait_vehicle(timeout_s=0.3)
     link.close()
+
+
+def test_serial_device_url_reads_and_writes_bytes():
+    import os
+
+    pytest.importorskip("serial")
+    master, slave = os.openpty()
+    try:
+        link = open_url(f"{os.ttyname(slave)}:57600")
+        os.write(master, b"\xfdfrom-autopilot")
+        got = b""
+        deadline = time.monotonic() + 2.0
+        while len(got) < 15 and time.monotonic() < deadline:
+            got += link.read()
+            time.sleep(0.01)
+        assert got == b"\xfdfrom-autopilot"
+        link.write(b"to-autopilot")
+        assert os.read(master, 64) == b"to-autopilot"
+        link.close()
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_missing_serial_device_is_a_user_error():
+    pytest.importorskip("serial")
+    with pytest.raises(UserError, match="cannot open MAVLink link /dev/ttyNOPE0:57600"):
+        open_url("/dev/ttyNOPE0:57600")

@@ -355,8 +355,11 @@ class MavlinkVehicle:
             self._ack(mavlink2.MAVLINK_MSG_ID_SET_MODE, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED, src)
         elif kind == "REQUEST_DATA_STREAM":
             self._request_data_stream(msg.req_stream_id, msg.req_message_rate if msg.start_stop else 0, t_s)
-        elif kind.startswith("MISSION_") or kind == "MISSION_ITEM":
-            self._mission_message(kind, msg, src, t_s)
+        elif kind.startswith("MISSION_"):
+            try:
+                self._mission_message(kind, msg, src, t_s)
+            except (ValueError, OverflowError):      # NaN coordinates and the like
+                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
         elif kind.startswith("PARAM_"):
             self._param_message(kind, msg)
 
@@ -367,8 +370,13 @@ class MavlinkVehicle:
         return bool(self.autopilot.set_mode(int(number)))
 
     def _command(self, cmd: int, frame: int, p: list[float], x: int, y: int, z: float, t_s: float) -> int:
-        """Run one command (COMMAND_LONG or COMMAND_INT) -> MAV_RESULT."""
-        ap = self.autopilot
+        """Run one command (COMMAND_LONG or COMMAND_INT) -> MAV_RESULT; a malformed one is DENIED."""
+        try:
+            return self._run_command(cmd, frame, p, x, y, z, t_s)
+        except (ValueError, OverflowError, UserError):  # NaN / inf where a number is needed
+            return R.MAV_RESULT_DENIED
+
+    def _run_command(self, cmd: int, frame: int, p: list[float], x: int, y: int, z: float, t_s: float) -> int:
         if cmd == mavlink2.MAV_CMD_DO_SET_MODE:
             if not int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return R.MAV_RESULT_UNSUPPORTED  # ArduPilot only takes custom modes here
