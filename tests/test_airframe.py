@@ -334,3 +334,15 @@ def test_reset_rejects_non_numbers_and_heights_below_ground(af):
         af.reset(0.0, 0.0, 100.0, "north", CRUISE)
     with pytest.raises(UserError, match="up_m"):
         af.reset(0.0, 0.0, -5.0, 0.0, CRUISE)
+
+
+def test_out_of_range_and_nan_commands_saturate_and_never_reach_jsbsim(af):
+    trimmed(af)
+    af.step(Controls(float("nan"), 5.0, float("nan")), 1)
+    fdm = af.fdm
+    assert fdm["fcs/aileron-cmd-norm"] == 0.0
+    assert fdm["fcs/elevator-cmd-norm"] == -1.0  # full nose up
+    assert fdm["fcs/throttle-cmd-norm"] == 0.0
+    s = fly(af, Controls(0.0, 0.0, 2.0), 1.0)
+    assert fdm["fcs/throttle-cmd-norm"] == pytest.approx(1.0)
+    assert all(math.isfinite(v) for v in (s.airspeed_mps, s.roll_rad, s.motor_rpm))

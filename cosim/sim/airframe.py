@@ -491,9 +491,11 @@ class Airframe:
         self._controls = None
 
     def _write_controls(self, c: Controls) -> None:
-        roll = min(1.0, max(-1.0, c.roll))
-        pitch = min(1.0, max(-1.0, c.pitch))
-        thr = min(1.0, max(0.0, c.throttle))
+        # Saturate to the servo/ESC ranges; a NaN command (x != x) is held neutral / idle.
+        roll, pitch, thr = c.roll, c.pitch, c.throttle
+        roll = min(1.0, max(-1.0, roll)) if roll == roll else 0.0
+        pitch = min(1.0, max(-1.0, pitch)) if pitch == pitch else 0.0
+        thr = min(1.0, max(0.0, thr)) if thr == thr else 0.0
         self._set_ail(roll)
         self._set_elev(-pitch)  # JSBSim elevator-cmd-norm: + = trailing edge down (nose down)
         self._set_thr(thr * self._supply_v / MOTOR_MAX_VOLTS)
