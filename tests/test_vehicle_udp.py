@@ -112,3 +112,64 @@ def test_pymavlink_client_over_udp_sets_guided_and_the_aircraft_circles(served_v
     assert abs(track[:, 2].mean() - 85.0) < 5.0
     bearing = np.unwrap(np.arctan2(track[:, 0] - centre_e, track[:, 1] - centre_n))
     assert bearing[-1] - bearing[0] > np.pi                          # clockwise, more than half a turn
+
+
+def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
+    """MAVProxy, the ArduPilot ground station, drives the simulated aircraft over UDP."""
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    mavproxy = shutil.which("mavproxy.py") or str(Path(sys.executable).with_name("mavproxy.py"))
+    if not Path(mavproxy).exists():
+        pytest.skip("MAVProxy is not installed")
+    vehicle = Vehicle(ORIGIN, (200.0, 200.0, 80.0, 0.0), seed=4)
+    mv = MavlinkVehicle(vehicle, None, np.random.default_rng(4))
+    parser = mavlink2.MAVLink(None)
+    seen = {"modes": [], "ack_t": None, "track": []}
+
+    def watch(direction, raw, t_s):               # runs in the vehicle thread
+        if direction != "out":
+            return
+        m = parser.decode(bytearray(raw))
+        kind = m.get_type()
+        if kind == "HEARTBEAT":
+            seen["modes"].append(m.custom_mode)
+        elif kind == "COMMAND_ACK" and m.command == mavlink2.MAV_CMD_DO_REPOSITION and m.result == 0:
+            seen["ack_t"] = seen["ack_t"] or t_s
+        elif kind == "GLOBAL_POSITION_INT" and seen["ack_t"] is not None:
+            seen["track"].append((t_s - seen["ack_t"], m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3))
+
+    mv.add_hook(watch)
+    port = free_udp_port()
+    stop = threading.Event()
+    thread = threading.Thread(target=run_realtime, args=(mv, f"udpin:127.0.0.1:{port}"),
+                              kwargs={"speedup": SPEEDUP, "duration_s": 1200.0, "stop": stop.is_set}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + GUARD_WALL_S
+    while mv.transport is None and time.monotonic() < deadline:
+        time.sleep(0.01)                           # the socket is bound before MAVProxy talks
+    centre_e, centre_n, radius = 480.0, 420.0, 80.0
+    lat, lon, _ = ORIGIN.to_geodetic(centre_e, centre_n, 0.0)
+    cmds = (f"mode GUIDED; command_int GLOBAL_RELATIVE_ALT_INT DO_REPOSITION 0 0 -1 1 {radius:g} 0 "
+            f"{round(lat * 1e7)} {round(lon * 1e7)} 85;")
+    proc = subprocess.Popen([mavproxy, f"--master=udpout:127.0.0.1:{port}", "--non-interactive", f"--cmd={cmds}"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        while time.monotonic() < deadline and not (seen["track"] and seen["track"][-1][0] > 160.0):
+            time.sleep(0.05)
+    finally:
+        stop.set()
+        proc.terminate()
+        out = proc.communicate(timeout=20)[0].decode(errors="replace")
+        thread.join(timeout=10.0)
+    assert "DO_REPOSITION: ACCEPTED" in out, out[-2000:]
+    assert 15 in seen["modes"]                                            # GUIDED
+    track = np.array([ORIGIN.to_enu(la, lo, al) for t, la, lo, al in seen["track"] if t > 100.0])
+    assert len(track) > 100
+    r = np.hypot(track[:, 0] - centre_e, track[:, 1] - centre_n)
+    assert abs(r.mean() - radius) < 6.0 and r.std() < 5.0, (r.mean(), r.std())
+    assert abs(track[:, 2].mean() - 85.0) < 5.0
