@@ -164,6 +164,7 @@ _WRITTEN = (
     "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps",
     "atmosphere/turbulence/milspec/severity",
     "atmosphere/randomseed",
+    "simulation/randomseed",
 )
 
 # Properties the state reads (a KeyError at load if one is missing).
@@ -367,7 +368,11 @@ class Airframe:
             raise UserError(f"wind direction must be finite, got {from_deg!r}")
         self._wind = wind_ned_mps(speed, frm)
         self._turb = turbulence_settings(turbulence)
-        self._seed = int(seed)
+        try:
+            # JSBSim keeps the seed in a C int: fold any integer seed into 0 .. 2^31 - 1.
+            self._seed = int(seed) % 2147483647
+        except (TypeError, ValueError):
+            raise UserError(f"turbulence seed must be an integer, got {seed!r}") from None
         if self._last_reset is not None and self.t_s == 0.0:
             # Wind set between reset() and the first step: start again in this air mass.
             self.reset(*self._last_reset)
@@ -514,7 +519,10 @@ class Airframe:
         n["atmosphere/wind-down-fps"].set_double_value(self._wind[2] / FT_M)
         self._write_gust((0.0, 0.0, 0.0))
         ttype, w20_fps, severity = self._turb if turbulence else (0, 0.0, 0)
+        # FGWinds' own generator drives the Dryden filters; the executive's one is seeded too
+        # (it only serves dispersions, which this model has none of).
         n["atmosphere/randomseed"].set_double_value(float(self._seed))
+        n["simulation/randomseed"].set_double_value(float(self._seed))
         n["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"].set_double_value(w20_fps)
         n["atmosphere/turbulence/milspec/severity"].set_double_value(float(severity))
         n["atmosphere/turb-type"].set_double_value(float(ttype))
