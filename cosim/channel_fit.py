@@ -66,22 +66,25 @@ class ChannelFit:
 def _truncated_mle(y, x, t) -> tuple[float, float, float]:
     """MLE of y = a - n x + e, e ~ N(0, s^2), each y_i observed only when y_i >= t_i
     (continuous thresholds). y, x, t (N,) -> (a, n, s)."""
-    A = np.stack((np.ones_like(x), -x), axis=1)
+    xm = float(np.mean(x))
+    xc = x - xm  # centred: the intercept and slope are then nearly uncorrelated (well-conditioned simplex)
+    A = np.stack((np.ones_like(xc), -xc), axis=1)
     coef0, *_ = np.linalg.lstsq(A, y, rcond=None)  # OLS start
     s0 = float(np.std(y - A @ coef0)) or 1.0
 
     def nll(p):
-        a, n, log_s = p
+        b, n, log_s = p
         s = np.exp(log_s)
-        mu = a - n * x
+        mu = b - n * xc
         z = (y - mu) / s
         # -log L_i = z^2/2 + log s + log P(y >= t_i), P(y >= t) = 1 - Phi((t - mu)/s) = Phi((mu - t)/s)
         return float(np.sum(0.5 * z * z + log_s + log_ndtr((mu - t) / s)))
 
     res = minimize(nll, x0=[coef0[0], coef0[1], np.log(s0)], method="Nelder-Mead",
-                   options={"xatol": 1e-6, "fatol": 1e-6, "maxiter": 4000, "maxfev": 8000})
-    a, n, log_s = res.x
-    return float(a), float(n), float(np.exp(log_s))
+                   options={"xatol": 1e-7, "fatol": 1e-7, "maxiter": 10000, "maxfev": 20000})
+    res = minimize(nll, x0=res.x, method="BFGS")  # polish
+    b, n, log_s = res.x
+    return float(b + n * xm), float(n), float(np.exp(log_s))
 
 
 def fit_path_loss(y_db, d_m, truncation_db) -> tuple[float, float, float]:
