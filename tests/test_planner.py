@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
+from cosim.onboard.gp import GaussianProcess
 from cosim.onboard.planner import Area, Decision, Planner, PlannerParams
 from cosim.onboard.scan import path_length_m, scan_waypoints
 from cosim.onboard.stop_rule import is_stable
@@ -248,3 +249,34 @@ def test_posterior_maps_and_decision_shape():
     assert mean.shape == (3,) and mean[0] > mean[1] and np.all(std > 0)
     with pytest.raises(UserError, match="no measurements"):
         planner.posterior_maps("zz", grid)
+
+
+def test_frames_re_placed_by_the_smoothed_track():
+    """Frames placed by the filter, then re-placed by the RTS pass: closer to the truth."""
+    from cosim.onboard.navfilter import NavFilter
+
+    rng = np.random.default_rng(8)
+    nf = NavFilter(pos_sigma_m=2.5, vel_sigma_mps=0.3)
+    planner = Planner(Area(1000.0, 1000.0), PlannerParams(), np.random.default_rng(9))
+    truth = {}
+    t_fix = np.arange(0.0, 120.0, 0.2)
+    for t in t_fix:  # a 60 m circle at 15.8 m/s around (500, 500)
+        w = SPEED_MPS / 60.0
+        p = np.array([500 + 60 * np.cos(w * t), 500 + 60 * np.sin(w * t), 80.0])
+        v = np.array([-60 * w * np.sin(w * t), 60 * w * np.cos(w * t), 0.0])
+        nf.add_fix(t, p + 2.5 * rng.standard_normal(3), v + 0.3 * rng.standard_normal(3))
+        if rng.uniform() < 0.1:
+            tf = t + 0.1
+            truth[tf] = np.array([500 + 60 * np.cos(w * tf), 500 + 60 * np.sin(w * tf)])
+            e, n, _ = nf.position_at(tf)
+            planner.on_measurement(tf, "aa", -70.0, e, n)
+    gp = planner._devices["aa"].gp
+    true_x = np.array([truth[t] for t in sorted(truth)])
+    before = np.sqrt(np.mean(np.sum((gp.x - true_x) ** 2, axis=1)))
+    assert planner.replace_positions(nf.smoothed_position_at) == len(truth)
+    after = np.sqrt(np.mean(np.sum((gp.x - true_x) ** 2, axis=1)))
+    assert after < 0.8 * before, (before, after)
+    ref = GaussianProcess(gp.hyper)
+    ref.add_batch(gp.x, gp.y)
+    pts = np.array([[500.0, 500.0], [700.0, 300.0]])
+    assert np.allclose(gp.posterior(pts).mean, ref.posterior(pts).mean, rtol=1e-10)

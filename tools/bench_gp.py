@@ -8,7 +8,8 @@ For n = 50, 150, 300 measurements and n* = 350 and 10,000 candidates:
 - sklearn_fit_predict_ms: GaussianProcessRegressor with the same fixed kernel
   (ConstantKernel * RBF(l / sqrt 2), noise as alpha, optimizer=None) fit + predict;
 - max_abs_diff_mean_dbm / max_abs_diff_std_db against scikit-learn;
-- speedup = sklearn_fit_predict_ms / update_plus_decision_ms.
+- speedup = sklearn_fit_predict_ms / update_plus_decision_ms;
+- planner: Planner.on_measurement + decide() per frame (350 + 64 local candidates).
 Medians over `--reps` repetitions. Wall-clock timing is fine here: this is a
 benchmark, not logic. scikit-learn is a bench/test dependency only.
 
@@ -110,6 +111,34 @@ def bench(n: int, n_cand: int, reps: int, seed: int) -> dict:
     }
 
 
+def bench_planner(n: int, reps: int, seed: int) -> dict:
+    """Planner.on_measurement + decide() with n measurements heard (public API only): the
+    whole per-frame cost on board, with 350 + 64 local candidates, estimate and stop rule."""
+    from cosim.onboard.planner import Area, Planner, PlannerParams
+
+    rng = np.random.default_rng(seed)
+    x, y = _data(rng, n + reps)
+    pl = Planner(Area(AREA_M, AREA_M), PlannerParams(k_stable=10**6, budget_s=1e9), np.random.default_rng(seed))
+    t = 0.0
+    for wp in pl.scan_waypoints():
+        t += 1.0
+        pl.on_position(t, *wp)
+    for i in range(n - 1):
+        t += 1.0
+        pl.on_measurement(t, "aa", y[i], *x[i])
+    ts = []
+    for i in range(n - 1, n - 1 + reps):
+        t += 1.0
+        if pl.decisions:
+            pl.on_position(t, *pl.decisions[-1].center_en)  # at the loiter point: the next frame decides
+        t0 = time.perf_counter()
+        pl.on_measurement(t + 0.5, "aa", y[i], *x[i])
+        d = pl.decide(t + 0.5)
+        ts.append(time.perf_counter() - t0)
+        assert d is not None and d.kind == "circle"
+    return {"n": n, "planner_measurement_plus_decide_ms": round(float(np.median(ts) * 1e3), 3)}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=30)
@@ -121,6 +150,7 @@ def main(argv=None) -> None:
     with threadpool_limits(args.threads if args.threads > 0 else None):
         bench(50, 350, 3, args.seed)  # warm-up: imports, BLAS initialisation
         rows = [bench(n, m, args.reps, args.seed) for n in (50, 150, 300) for m in (350, 10_000)]
+        planner_rows = [bench_planner(n, args.reps, args.seed) for n in (50, 150, 300)]
     goal = next(r for r in rows if r["n"] == 300 and r["n_candidates"] == 350)
     out = {
         "machine": {"python": platform.python_version(), "machine": platform.machine(), "processor": platform.processor()},
@@ -128,6 +158,7 @@ def main(argv=None) -> None:
         "blas_threads": args.threads if args.threads > 0 else "default",
         "reps": args.reps,
         "results": rows,
+        "planner": planner_rows,
         "goal_n300_nstar350": {
             "update_plus_decision_ms": goal["update_plus_decision_ms"], "target_ms": 2.0,
             "speedup_vs_sklearn": goal["speedup_vs_sklearn"], "target_speedup": 3.0,

@@ -318,6 +318,14 @@ class GaussianProcess:
         self._alpha = None
         self._Li_f = None
 
+    def set_positions(self, x: np.ndarray) -> None:
+        """Re-place all n measurements at x (n,2) m (e.g. RTS-smoothed) and re-factorise, O(n^3)."""
+        x = np.asarray(x, float).reshape(-1, 2)
+        if len(x) != self._n:
+            raise ValueError(f"set_positions needs {self._n} positions, got {len(x)}")
+        self._x[: self._n] = x
+        self.set_hyper(self.hyper)
+
     # --- prediction
     def _alpha_vec(self) -> np.ndarray:
         if self._alpha is None:  # alpha = (K + s^2 I)^-1 (y - c) = L^-T L^-1 (y - c), O(n^2)

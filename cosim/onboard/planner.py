@@ -42,7 +42,7 @@ posterior mean at any device's observed points.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Callable, Literal
 
 import numpy as np
 
@@ -153,12 +153,18 @@ class _Device:
     n_at_last_fit: int = 0
     located: bool = False
     last_meas_t_s: float = -np.inf
+    t_s: list[float] = field(default_factory=list)  # measurement times, to re-place frames
 
 
 class Planner:
     """GP-EI locator (Algorithm 1). See the module docstring."""
 
-    def __init__(self, area: Area, params: PlannerParams, rng: np.random.Generator):
+    def __init__(self, area: Area, params: PlannerParams, rng: np.random.Generator,
+                 model_factory: Callable[[Hyper, float | None], GaussianProcess] | None = None):
+        """model_factory(hyper, prior_mean_dbm) makes each device's surrogate; default the
+        paper's GaussianProcess. A replacement needs add, posterior, mean_at_data, set_hyper,
+        set_positions, x, y, n, centre_dbm, hyper (the planner only reads the posterior through
+        posterior(points) -> (mean, var))."""
         if not isinstance(area, Area):
             raise UserError(f"planner area must be an Area(width_m, height_m), got {area!r}")
         self.area = area
@@ -166,6 +172,7 @@ class Planner:
         self.rng = rng
         l_m = params.lengthscale * area.side_m if params.lengthscale_scaled else params.lengthscale
         self.hyper = Hyper(float(l_m), float(params.sigma_noise), float(params.sigma_f))
+        self._model_factory = model_factory or GaussianProcess
         self.estimates: dict[str, Estimate] = {}
         self.rejected: dict[str, int] = {}
         self.decisions: list[Decision] = []
@@ -255,8 +262,9 @@ class Planner:
         self._t_meas = float(t_s)
         dev = self._devices.get(mac)
         if dev is None:
-            dev = self._devices[mac] = _Device(GaussianProcess(self.hyper, self.params.prior_mean_dbm))
+            dev = self._devices[mac] = _Device(self._model_factory(self.hyper, self.params.prior_mean_dbm))
         dev.gp.add((float(east_m), float(north_m)), float(rssi_dbm))
+        dev.t_s.append(float(t_s))
         dev.last_meas_t_s = float(t_s)
         if self._t_reached is not None and t_s >= self._t_reached:
             self._fresh.add(mac)
@@ -355,6 +363,9 @@ class Planner:
         else:
             i = int(np.argmax(mean))
             e, n, peak = cands[i, 0], cands[i, 1], mean[i]
+        # The device is in the area: an observed point flown outside it (loiters overhang the
+        # edges) is clipped to the edge.
+        e, n = (float(v) for v in self.area.clip(np.array([e, n])))
         if dev.gp.n > dev.n_at_last_estimate:  # only estimates from new data count towards the stop rule
             dev.history.append((float(e), float(n)))
             dev.n_at_last_estimate = dev.gp.n
@@ -451,6 +462,20 @@ class Planner:
         else:
             i = 0
         return self._circle(t_s, cands[i], "explore", None)
+
+    def replace_positions(self, position_at: Callable[[float], object]) -> int:
+        """Re-place every measurement at position_at(t_s) -> (east, north, ...) or None (keep),
+        e.g. NavFilter.smoothed_position_at, and re-factorise each GP. Returns how many moved."""
+        moved = 0
+        for dev in self._devices.values():
+            x = dev.gp.x.copy()
+            for i, t in enumerate(dev.t_s):
+                p = position_at(t)
+                if p is not None and np.all(np.isfinite(np.asarray(p, float)[:2])):
+                    x[i] = np.asarray(p, float)[:2]
+                    moved += 1
+            dev.gp.set_positions(x)
+        return moved
 
     # ------------------------------------------------------------ outputs
     def posterior_maps(self, mac: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
