@@ -11,10 +11,15 @@ Design points (see docs/interfaces.md for the contract):
   `get_property_value`, measured in tools/bench_airframe.py).
 - Every property the wrapper writes is checked to exist right after the model
   loads, because JSBSim silently creates a misspelled property on write.
-- Trim is our own (JSBSim's trim fails on this small model, "Trim Failed"):
-  scipy solves alpha, elevator and throttle so that udot = wdot = qdot = 0 in
-  level flight, with the propeller spun up to its steady speed; results are
-  cached per (airspeed, altitude), so reset() is cheap after the first call.
+- Trim is our own (JSBSim's do_trim fails on this small model, "Trim Failed"):
+  scipy's least_squares solves alpha, symmetric elevon, elevon difference
+  (the propeller's reaction torque) and throttle so that udot = wdot = qdot =
+  pdot = 0 in level flight, with the propeller spun up to its steady speed;
+  results are cached per (model, airspeed, altitude), so reset() costs a few ms.
+- Determinism: reset() loads a fresh FGFDMExec (~3 ms), because JSBSim's
+  initial-condition setters carry round-off from earlier values; so the same
+  inputs give bit-identical flights whatever was flown before. Consequence:
+  `airframe.fdm` (and any property node taken from it) changes at each reset().
 - Motor power: JSBSim's brushless motor applies maxvolts * throttle to the
   windings; an ESC applies duty * supply voltage, so the wrapper writes
   throttle * supply / maxvolts (the battery's sag slows the propeller).
