@@ -53,3 +53,35 @@ def test_flying_the_plain_model_writes_nothing_in_the_cwd(tmp_path, monkeypatch)
         fdm.run()
     assert fdm["propulsion/engine/propeller-rpm"] > 1000.0  # the propeller spun up
     assert os.listdir(tmp_path) == []
+
+
+def test_cruise_initfile_with_trimmed_controls_holds_level_flight(plain_fdm):
+    fdm = plain_fdm
+    assert fdm.load_ic("cruise", True)
+    fdm["fcs/elevator-cmd-norm"] = 0.177
+    fdm["fcs/aileron-cmd-norm"] = 0.0165
+    fdm["fcs/throttle-cmd-norm"] = 0.518
+    fdm.run_ic()
+    fdm.get_propulsion().init_running(-1)
+    h0 = fdm["position/h-sl-ft"] * FT_M
+    for _ in range(5 * 120):
+        fdm.run()
+    # The propeller spins up from rest, so the first second loses a little height.
+    assert abs(fdm["position/h-sl-ft"] * FT_M - h0) < 3.0
+    assert fdm["velocities/vt-fps"] * FT_M == pytest.approx(15.8, abs=1.0)
+
+
+def test_jsbsim_command_line_flies_the_model_and_writes_nothing(tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("jsbsim") or str(Path(sys.executable).with_name("jsbsim"))
+    if not Path(exe).exists():
+        pytest.skip("the jsbsim command line program is not installed")
+    out = subprocess.run([exe, f"--root={REPO}", "--aircraft=ebee", "--initfile=cruise", "--end=5",
+                          "--property=fcs/throttle-cmd-norm=0.518"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Execution beginning" in out.stdout
+    assert os.listdir(tmp_path) == []
