@@ -65,6 +65,9 @@ def test_heartbeat_handshake_identifies_an_arduplane_and_reports_its_mode():
     rig.connect()
     info = rig.link.vehicle
     assert (info.sysid, info.compid) == (1, 1)
+    rig.do(rig.link.home_request)
+    home_e, home_n = rig.vehicle.autopilot.home_en
+    assert ORIGIN.to_enu(*rig.link.home)[:2] == pytest.approx((home_e, home_n), abs=0.05)
     assert info.mav_type == mavlink2.MAV_TYPE_FIXED_WING and info.flavour == "ardupilot"
     rig.run(2.0)
     modes = [e for e in rig.events if isinstance(e, tm.ModeChange)]
@@ -215,9 +218,10 @@ def test_a_command_never_acknowledged_is_resent_then_times_out():
     assert cmd.done and cmd.result is None and not cmd.accepted
     assert "timed out" in cmd.error and cmd.tries == 4
     assert clock["t"] == pytest.approx(4.0, abs=0.15)         # 4 sends, 1 s apart, then give up
-    sent = [m for m in silent.drain() if m.get_type() == "COMMAND_LONG"]
+    sent = [m for m in silent.drain() if m.get_type() == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_DO_SET_MODE]
     assert [m.confirmation for m in sent] == [0, 1, 2, 3]
-    assert all(m.command == mavlink2.MAV_CMD_DO_SET_MODE and m.param2 == 11 for m in sent)
+    assert all(m.param2 == 11 for m in sent)
+    assert link.home_request.done and "timed out" in link.home_request.error   # nobody sent HOME_POSITION
 
 
 def test_wait_vehicle_raises_user_error_when_nobody_answers():
@@ -245,7 +249,7 @@ def test_px4_flavour_uses_do_orbit_and_main_sub_modes():
     orbit = next(m for m in heard if m.get_type() == "COMMAND_INT")
     assert orbit.command == mavlink2.MAV_CMD_DO_ORBIT and orbit.param1 == pytest.approx(-60.0)
     assert orbit.x == 465010000 and orbit.y == 66010000
-    mode = next(m for m in heard if m.get_type() == "COMMAND_LONG")
+    mode = next(m for m in heard if m.get_type() == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_DO_SET_MODE)
     assert (mode.param1, mode.param2, mode.param3) == (1, 4, 4)   # custom, AUTO, MISSION
     assert tm.px4_mode_name((4 << 16) | (3 << 24)) == "AUTO.LOITER"
 

@@ -37,10 +37,10 @@ def fly_and_log(path, seed=2, seconds=8.0):
 
 
 def read_all(path, monkeypatch):
-    # mavutil picks its parser from MAVLINK20 at connection time (its own global switch).
-    monkeypatch.setenv("MAVLINK20", "1")
+    # As MAVProxy / MAVExplorer open it: no MAVLINK20 switch; mavutil sees the v2 magic byte.
+    monkeypatch.delenv("MAVLINK20", raising=False)
     from pymavlink import mavutil
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    log = mavutil.mavlink_connection(str(path))
     msgs = []
     while True:
         m = log.recv_match()
@@ -72,8 +72,8 @@ def test_tlog_opens_with_pymavlink_and_holds_both_directions(tmp_path, monkeypat
     assert by[("HEARTBEAT", vehicle)] and by[("HEARTBEAT", onboard)]
     assert by[("GLOBAL_POSITION_INT", vehicle)]
     assert by[("COMMAND_INT", onboard)][0].command == mavlink2.MAV_CMD_DO_REPOSITION
-    ack = by[("COMMAND_ACK", vehicle)][0]
-    assert ack.command == mavlink2.MAV_CMD_DO_REPOSITION and ack.result == mavlink2.MAV_RESULT_ACCEPTED
+    acks = {m.command: m.result for m in by[("COMMAND_ACK", vehicle)]}
+    assert acks[mavlink2.MAV_CMD_DO_REPOSITION] == mavlink2.MAV_RESULT_ACCEPTED
     # Stamps: fixed epoch + vehicle time, never decreasing, within the flight.
     stamps = np.array([m._timestamp for m in msgs])
     assert np.all(np.diff(stamps) >= 0)

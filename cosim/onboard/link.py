@@ -15,7 +15,9 @@ companion computer: sysid 1 (the vehicle's system, as a companion on the
 aircraft's own bus is), compid 191 `MAV_COMP_ID_ONBOARD_COMPUTER`, heartbeat
 `MAV_TYPE_ONBOARD_CONTROLLER` / `MAV_AUTOPILOT_INVALID` at 1 Hz on the link's
 clock. The vehicle is the first component whose HEARTBEAT names a real
-autopilot; its `autopilot` field picks the command flavour:
+autopilot (then, unless `request_home=False`, the link asks it for
+HOME_POSITION once, kept in `link.home`); its `autopilot` field picks the
+command flavour:
 
 - ArduPilot (Plane): modes by `MAV_CMD_DO_SET_MODE` (param1 = 1 custom, param2 =
   Plane mode number); circle a point by `COMMAND_INT` + `MAV_CMD_DO_REPOSITION`
@@ -210,8 +212,11 @@ class Link:
     def __init__(self, transport, clock: Callable[[], float] | None = None, *,
                  sysid: int = ONBOARD_SYSID, compid: int = ONBOARD_COMPID,
                  heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
-                 retry_interval_s: float = RETRY_INTERVAL_S, max_tries: int = MAX_TRIES):
+                 retry_interval_s: float = RETRY_INTERVAL_S, max_tries: int = MAX_TRIES,
+                 request_home: bool = True):
         self.transport = transport
+        self.request_home = request_home
+        self.home_request: PendingCommand | None = None  # the automatic HOME_POSITION request
         self.clock = clock if clock is not None else transport.clock
         self.heartbeat_period_s = heartbeat_period_s
         self.retry_interval_s = retry_interval_s
@@ -306,6 +311,9 @@ class Link:
                     and msg.type != mavlink2.MAV_TYPE_GCS):
                 flavour = "px4" if msg.autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "ardupilot"
                 self.vehicle = VehicleInfo(src[0], src[1], msg.type, msg.autopilot, flavour)
+                if self.request_home:
+                    # Home is sent when it changes or on request: ask, in case we came late.
+                    self.home_request = self.request_message("HOME_POSITION")
             else:
                 return
         if src != (self.vehicle.sysid, self.vehicle.compid):
