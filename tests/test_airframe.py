@@ -346,3 +346,13 @@ def test_out_of_range_and_nan_commands_saturate_and_never_reach_jsbsim(af):
     s = fly(af, Controls(0.0, 0.0, 2.0), 1.0)
     assert fdm["fcs/throttle-cmd-norm"] == pytest.approx(1.0)
     assert all(math.isfinite(v) for v in (s.airspeed_mps, s.roll_rad, s.motor_rpm))
+
+
+def test_supply_voltage_scales_the_saturated_duty(af):
+    trimmed(af)
+    af.step(Controls(0.0, 0.0, 3.0), 1)  # saturates to full duty
+    af.set_supply_voltage(11.34)
+    assert af.fdm["fcs/throttle-cmd-norm"] == pytest.approx(11.34 / 12.6)
+    af.set_supply_voltage(-2.0)  # a collapsed pack delivers nothing
+    assert af.fdm["fcs/throttle-cmd-norm"] == 0.0
+    af.set_supply_voltage(airframe_mod.MOTOR_MAX_VOLTS)

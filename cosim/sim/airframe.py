@@ -219,7 +219,7 @@ _READ_OTHER = (
 _TWO_PI = 2.0 * math.pi
 # Attributes that bind an Airframe to its current FGFDMExec (saved around a trim solve).
 _BINDINGS = ("_fdm", "_nodes", "_run", "_set_ail", "_set_elev", "_set_thr", "_getters", "_lbf_to_mps2",
-             "_controls", "_supply_v", "_wind", "_turb")
+             "_controls", "_duty", "_supply_v", "_wind", "_turb")
 _new_object = object.__new__
 _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(AirframeState))
 
@@ -286,6 +286,7 @@ class Airframe:
         self._ground_alt_m = float(origin.alt_m)
         self._supply_v = MOTOR_MAX_VOLTS
         self._controls: Controls | None = None
+        self._duty = 0.0  # saturated throttle last written (ESC duty)
         self._t0_s = 0.0
         self._wind = (0.0, 0.0, 0.0)  # mean wind NED, m/s
         self._turb = (0, 0.0, 0)  # (turb-type, W20 fps, severity)
@@ -391,11 +392,12 @@ class Airframe:
     def set_supply_voltage(self, volts: float) -> None:
         """Battery terminal voltage at the ESC: the motor sees duty * volts."""
         v = float(volts)
-        if not math.isfinite(v) or v < 0.0:
-            raise ValueError(f"supply voltage must be finite and >= 0, got {volts!r}")
+        if not math.isfinite(v):
+            raise ValueError(f"supply voltage must be finite, got {volts!r}")
+        v = max(0.0, v)  # a pack sagging past zero delivers nothing
         self._supply_v = v
         if self._controls is not None:
-            self._set_thr(self._controls.throttle * v / MOTOR_MAX_VOLTS)
+            self._set_thr(self._duty * v / MOTOR_MAX_VOLTS)
 
     # ------------------------------------------------------------------ running
 
@@ -509,6 +511,7 @@ class Airframe:
         self._set_ail(roll)
         self._set_elev(-pitch)  # JSBSim elevator-cmd-norm: + = trailing edge down (nose down)
         self._set_thr(thr * self._supply_v / MOTOR_MAX_VOLTS)
+        self._duty = thr
         self._controls = c
 
     def _write_gust(self, ned: tuple[float, float, float]) -> None:
