@@ -123,11 +123,15 @@ def loiter_lateral_accel(
     The circle demand uses the ground velocity, so the ground track is held in
     wind; the bank needed peaks downwind (tan(phi) ~ (Va + W)^2 / (g r)).
     """
-    ve, vn, vg = _ground_velocity(vel_e_mps, vel_n_mps, yaw_rad)
+    # (This runs every tick in GUIDED / LOITER / RTL: the helpers are inlined here.)
+    ve, vn = vel_e_mps, vel_n_mps
+    vg = math.hypot(ve, vn)
+    if vg < _MIN_GROUNDSPEED_MPS:
+        ve, vn, vg = _ground_velocity(ve, vn, yaw_rad)
     omega = 2.0 * math.pi / period_s
     kx = omega * omega
     kv = 2.0 * damping * omega
-    l1_m = l1_distance_m(vg, period_s, damping)
+    l1_m = damping * period_s * vg / math.pi       # l1_distance_m
     r_e, r_n = east_m - centre_east_m, north_m - centre_north_m  # centre -> aircraft
     dist_m = math.hypot(r_e, r_n)
     if dist_m > 0.1:
@@ -136,10 +140,12 @@ def loiter_lateral_accel(
         # On the centre: any radial direction will do; take the velocity's.
         u_e, u_n = ve / vg, vn / vg
     # Capture: aim the velocity at the centre (the radial-inward direction).
-    xtrack_vel_cap = cross_cw(u_e, u_n, ve, vn)   # tangential ground speed, + clockwise
+    xtrack_vel_cap = u_n * ve - u_e * vn          # cross_cw(u, v): tangential ground speed, + clockwise
     ltrack_vel_cap = -(ve * u_e + vn * u_n)       # inward ground speed
     nu = math.atan2(xtrack_vel_cap, ltrack_vel_cap)
-    accel_cap = _accel_from_nu(nu, vg, l1_m, damping)
+    nu = -_HALF_PI if nu < -_HALF_PI else (_HALF_PI if nu > _HALF_PI else nu)
+    # Park Eq. (1), as _accel_from_nu.
+    accel_cap = 4.0 * damping * damping * vg * vg / (l1_m if l1_m > 0.1 else 0.1) * math.sin(nu)
     # Circle: PD on the radial error, plus the centripetal demand of the ground circle.
     radial_vel = -ltrack_vel_cap                   # outward ground speed, m/s
     radial_err = dist_m - radius_m                 # + outside the circle
