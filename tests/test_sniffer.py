@@ -196,3 +196,25 @@ def test_onboard_sniffer_never_imports_the_simulation():
     code = "import sys, cosim.onboard.sniffer, cosim.sniff_cli; print([m for m in sys.modules if m.startswith('cosim.sim')])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=Path(__file__).parents[1])
     assert out.stdout.strip() == "[]"
+
+
+def test_damaged_captures_never_crash_the_reader(tmp_path):
+    # 600 seeded random corruptions (byte changes, cuts) of every fixture: the reader
+    # either reads or reports one message; no other exception escapes.
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    files = sorted(p for p in FIX.iterdir() if p.suffix in (".pcap", ".pcapng"))
+    p = tmp_path / "damaged.bin"
+    errors = 0
+    for i in range(600):
+        b = bytearray(files[i % len(files)].read_bytes())
+        for _ in range(int(rng.integers(1, 6))):
+            b[int(rng.integers(0, len(b)))] = int(rng.integers(0, 256))
+        if rng.random() < 0.3:
+            b = b[: int(rng.integers(0, len(b)))]
+        p.write_bytes(bytes(b))
+        r = read_capture(p)
+        assert r.stats.frames == r.stats.probe_requests + sum(r.stats.skipped.values())
+        errors += r.error is not None
+    assert 0 < errors < 600
