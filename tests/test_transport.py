@@ -119,3 +119,27 @@ def test_missing_serial_device_is_a_user_error():
     pytest.importorskip("serial")
     with pytest.raises(UserError, match="cannot open MAVLink link /dev/ttyNOPE0:57600"):
         open_url("/dev/ttyNOPE0:57600")
+
+
+def test_tcpin_server_and_tcp_client_exchange_bytes():
+    port = free_port(socket.SOCK_STREAM)
+    server = open_url(f"tcpin:127.0.0.1:{port}")
+    client = open_url(f"tcp:127.0.0.1:{port}")
+    try:
+        client.write(b"\xfdup")
+        got = b""
+        deadline = time.monotonic() + 2.0
+        while not got and time.monotonic() < deadline:
+            got = server.read()           # accepts the client, then reads
+            time.sleep(0.01)
+        assert got == b"\xfdup"
+        server.write(b"down")
+        got = b""
+        deadline = time.monotonic() + 2.0
+        while not got and time.monotonic() < deadline:
+            got = client.read()
+            time.sleep(0.01)
+        assert got == b"down"
+    finally:
+        client.close()
+        server.close()

@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+import socket
 import time
 from collections.abc import Callable
 
@@ -136,24 +137,30 @@ def parse_url(url: str) -> tuple[str, str, int | None]:
                     "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device like /dev/ttyUSB0:57600")
 
 
-def open_url(url: str, *, tcp_retries: int = 2) -> UrlTransport:
+def open_url(url: str, *, tcp_retries: int = 2, connect_timeout_s: float = 5.0) -> UrlTransport:
     """Open a real link. An address that cannot be opened raises UserError naming it.
 
-    A TCP peer that refuses is retried `tcp_retries` times (1 s apart, mavutil's rule).
+    A TCP peer that refuses is retried `tcp_retries` times (1 s apart, mavutil's rule);
+    one that does not answer at all gives up after `connect_timeout_s` per try.
     A peer that opens but never talks is detected by the link's heartbeat timeout.
     """
     kind, where, baud = parse_url(url)
     from pymavlink import mavutil  # imported here: mavutil does work at import time
 
+    previous_timeout = socket.getdefaulttimeout()
     try:
-        # mavutil prints its TCP retries on stdout; keep our output clean.
+        # mavutil prints its TCP retries on stdout; keep our output clean. Its TCP
+        # connect has no timeout of its own: bound it through the socket default.
         with contextlib.redirect_stdout(io.StringIO()):
             if kind == "serial":
                 conn = mavutil.mavserial(where, baud=baud, autoreconnect=False)
             else:
+                socket.setdefaulttimeout(connect_timeout_s if kind == "tcp" else previous_timeout)
                 conn = mavutil.mavlink_connection(f"{kind}:{where}", retries=tcp_retries, source_system=255)
     except Exception as exc:  # socket errors, serial errors: all mean "cannot open this"
-        raise UserError(f"cannot open MAVLink link {url}: {exc}") from None
-    if getattr(conn, "port", 1) is None:
+        raise UserError(f"cannot open MAVLink link {url}: {exc or type(exc).__name__}") from None
+    finally:
+        socket.setdefaulttimeout(previous_timeout)
+    if kind == "tcp" and getattr(conn, "port", None) is None:
         raise UserError(f"cannot open MAVLink link {url}: connection refused")
     return UrlTransport(url, conn)
