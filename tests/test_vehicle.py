@@ -7,7 +7,6 @@ import pytest
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.sim.airframe import Airframe
 from cosim.sim.autopilot import Mode
 from cosim.sim.vehicle import Vehicle
 

@@ -9,8 +9,8 @@ flight, step for step.
 
 Speed: the autopilot needs 13 of the ~36 values an AirframeState carries, so
 once per tick `_NavReader` reads just those from the airframe's JSBSim
-property nodes (about 2 us against about 9 us for building the full state;
-tools/bench_vehicle.py). It converts with the airframe's own constants and
+property nodes (about 1.1 us against 4-6 us for building the full state;
+tools/bench_vehicle.py, docs/benchmarks.d/flight.md). It converts with the airframe's own constants and
 ECEF->ENU map, and tests/test_vehicle.py checks it against `Airframe.state`
 field by field. The full state is built only when `state` is asked for.
 """
@@ -25,7 +25,7 @@ import numpy as np
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
-from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState, Controls
+from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState
 from cosim.sim.autopilot import Autopilot, AutopilotParams, Mode
 from cosim.sim.battery import Battery
 
@@ -109,6 +109,14 @@ class Vehicle:
     JSBSim Dryden `turbulence` ("none", "light", "moderate", "severe" or a
     0-7 severity), optional 1-cos `gust` = (t_start_s, duration_s,
     amplitude_mps, from_deg). `seed` seeds the turbulence.
+    params: autopilot tuning (default: AutopilotParams with TRIM_ARSPD at
+    airspeed_mps); the integrators always start from the airframe's trim.
+    mode: the autopilot's mode at the first tick (LOITER: circle the start).
+    home_en: RTL's home (default: the start point). aircraft_dir / model:
+    another JSBSim model folder (default: the repo's aircraft/ebee).
+
+    Read: state (AirframeState), battery, autopilot, airframe, controls (the
+    last Controls), t_s, steps. Bad values raise UserError naming them.
     """
 
     def __init__(self, origin: GeoOrigin, start: tuple[float, float, float, float] = (0.0, 0.0, 100.0, 0.0),
