@@ -45,14 +45,12 @@ LBF_N = 4.4482216152605  # N per lbf
 SLUG_KG = 14.593902937  # kg per slug
 PSF_PA = 47.880258888889  # Pa per lbf/ft^2
 SLUGFT3_KGM3 = 515.378818  # kg/m^3 per slug/ft^3
-MPS_KTS = 1.0 / 0.514444444  # kt per m/s
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_AIRCRAFT_DIR = REPO_ROOT / "aircraft"
 
 MAX_WIND_MPS = 25.0  # stress limit; the eBee's operational limit is 12 m/s
 MOTOR_MAX_VOLTS = 12.6  # <maxvolts> of aircraft/ebee/Engines/ebee_motor.xml (full 3S pack)
-ELEVON_MAX_RAD = 0.349  # fcs/elevon-max-rad in Systems/ebee_elevons.xml
 
 
 @dataclass(frozen=True, slots=True)
