@@ -295,7 +295,8 @@ class Airframe:
 
     # ------------------------------------------------------------------ setup
 
-    def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float, airspeed_mps: float) -> AirframeState:
+    def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float,
+              airspeed_mps: float) -> AirframeState:
         """Start airborne, wings level, trimmed for level flight at airspeed_mps (true)."""
         east_m, north_m, heading_deg = (_check_finite(n, v) for n, v in
                                         (("east_m", east_m), ("north_m", north_m), ("heading_deg", heading_deg)))
@@ -310,7 +311,9 @@ class Airframe:
         lat, lon, _ = self.origin.to_geodetic(east_m, north_m, up_m)
         self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps)
         self.trim = trim
-        controls = Controls(trim.roll, trim.pitch, min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / self._supply_v))
+        supply = self._supply_v
+        duty = min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / supply) if supply > 0.0 else 1.0
+        controls = Controls(trim.roll, trim.pitch, duty)
         ic = (lat, lon, alt_m, math.radians(heading_deg) % _TWO_PI, airspeed_mps, trim.alpha_rad)
         self._new_fdm()
         self._settle(ic, controls)
