@@ -185,3 +185,24 @@ def test_bad_params_construction_names_the_field():
         AutopilotParams(bank_limit_deg=80.0)
     with pytest.raises(UserError, match="airspeed_min_mps"):
         AutopilotParams(airspeed_min_mps=16.0)
+
+
+def test_guided_circle_is_captured_from_its_centre():
+    v = fc.make_vehicle(start=(0.0, 0.0, UP, 0.0), wind_mps=8.0, wind_from_deg=250.0, seed=2)
+    v.autopilot.guided((0.0, 0.0), 90.0, clockwise=False)
+    tr = fc.fly(v, 200.0).after(100.0)
+    r = np.hypot(tr.east_m, tr.north_m)
+    assert np.sqrt(np.mean((r - 90.0) ** 2)) < 6.0
+    assert np.all(circulation_sign(tr) > 0)
+
+
+def test_new_guided_command_moves_the_circle():
+    v = fc.make_vehicle(start=(0.0, 0.0, UP, 0.0))
+    v.autopilot.guided((0.0, 0.0), 60.0)
+    fc.fly(v, 60.0)
+    v.autopilot.guided((500.0, -300.0), 70.0, up_m=90.0)
+    assert v.autopilot.mode == Mode.GUIDED and v.autopilot.up_dem_m == 90.0
+    tr = fc.fly(v, 200.0).after(140.0)
+    r = np.hypot(tr.east_m - 500.0, tr.north_m + 300.0)
+    assert np.sqrt(np.mean((r - 70.0) ** 2)) < 5.0
+    assert abs(tr.up_m.mean() - 90.0) < 1.0

@@ -106,3 +106,17 @@ def test_card_rejects_bad_radius_and_wind():
         fc.run_card(quick=True, radius_m=0.0)
     with pytest.raises(UserError, match="wind"):
         fc.run_card(quick=True, winds=[float("nan")])
+
+
+def test_flight_report_tool_exits_2_on_bad_radius():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "tools" / "flight_report.py"), "--quick", "--radius", "-5"],
+                          capture_output=True, text=True, cwd=root, timeout=120,
+                          env=dict(os.environ, PYTHONPATH=str(root)))
+    assert proc.returncode == 2
+    assert "--radius -5.0" in proc.stderr and "Traceback" not in proc.stderr
