@@ -290,3 +290,16 @@ def test_waypoints_flown_as_successive_repositions():
     assert commanded[0] == 0 and commanded[-1] == 1
     assert rig.vehicle.autopilot.target_en == pytest.approx(legs_en[1], abs=0.1)
     assert rig.link.mode == "GUIDED"
+
+
+def test_companion_heartbeat_is_1_hz_on_the_link_clock_whatever_the_poll_rate():
+    for poll_dt in (0.05, 0.3):
+        clock = {"t": 0.0}
+        onboard, far = memory_pipe(lambda: clock["t"])
+        peer = SilentVehicle(far)
+        link = Link(onboard, request_home=False)
+        while clock["t"] < 100.0 - 1e-9:
+            link.poll()
+            clock["t"] += poll_dt
+        hbs = [m for m in peer.drain() if m.get_type() == "HEARTBEAT"]
+        assert len(hbs) == 100, (poll_dt, len(hbs))

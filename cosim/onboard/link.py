@@ -291,7 +291,9 @@ class Link:
                     continue
                 self._handle(msg, now_s, events)
         if now_s >= self._next_heartbeat_s:
-            self._next_heartbeat_s = now_s + self.heartbeat_period_s
+            # On a fixed grid (no drift with the caller's tick length); after a gap, restart it.
+            nxt = self._next_heartbeat_s + self.heartbeat_period_s
+            self._next_heartbeat_s = nxt if nxt > now_s else now_s + self.heartbeat_period_s
             self.send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
                                                  mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE))
         self._service_retries(now_s)

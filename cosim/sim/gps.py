@@ -84,7 +84,8 @@ class GpsModel:
     def fix(self, t_s: float, east_m: float, north_m: float, up_m: float,
             vel_ned_mps: tuple[float, float, float]) -> GpsFix:
         """A fix of the true position (m, ENU) and velocity (m/s, NED) at t_s; schedules the next."""
-        self.next_fix_s = max(self.next_fix_s + self.period_s, t_s)
+        nxt = self.next_fix_s + self.period_s
+        self.next_fix_s = nxt if nxt > t_s + 1e-9 else t_s + self.period_s
         b = self._bias.at(t_s)
         w = self._white_m * self._rng.standard_normal(3)
         dv = self._vel_noise_mps * self._rng.standard_normal(3)

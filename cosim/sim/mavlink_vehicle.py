@@ -185,7 +185,7 @@ class MavlinkVehicle:
             self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
             self._fix_latlon_e7 = self._offset_latlon_e7(s, self._fix.east_m - s.east_m, self._fix.north_m - s.north_m)
         if t_s + 1e-9 >= self._next_heartbeat_s:
-            self._next_heartbeat_s = max(self._next_heartbeat_s + HEARTBEAT_PERIOD_S, t_s)
+            self._next_heartbeat_s = _next_due(self._next_heartbeat_s, HEARTBEAT_PERIOD_S, t_s)
             self._send_heartbeat()
         if self._send_home:
             self._send_home = False
@@ -193,7 +193,7 @@ class MavlinkVehicle:
         if t_s + 1e-9 >= self._next_any_s:
             for name, due_s in self._next_s.items():
                 if t_s + 1e-9 >= due_s:
-                    self._next_s[name] = max(due_s + self._intervals_s[name], t_s)
+                    self._next_s[name] = _next_due(due_s, self._intervals_s[name], t_s)
                     self._send_named(name)
             self._next_any_s = min(self._next_s.values(), default=math.inf)
         index = self.autopilot.mission_index
@@ -627,6 +627,12 @@ class MavlinkVehicle:
             except UserError as exc:
                 self._send(self._mav.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, str(exc)[:50].encode("ascii", "replace")))
             self._param_value(name)  # ArduPilot answers a PARAM_SET with the value now in force
+
+
+def _next_due(due_s: float, period_s: float, now_s: float) -> float:
+    """Next send time on a fixed grid; after a gap (or a period shorter than the tick), from now."""
+    nxt = due_s + period_s
+    return nxt if nxt > now_s + 1e-9 else now_s + period_s
 
 
 def _i16(value: float) -> int:
