@@ -85,3 +85,42 @@ def test_jsbsim_command_line_flies_the_model_and_writes_nothing(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     assert "Execution beginning" in out.stdout
     assert os.listdir(tmp_path) == []
+
+
+def _ic_fdm(alpha_rad=0.0, p_radps=0.0, q_radps=0.0):
+    """Fresh plain FDM at 15.8 m/s, 100 m, with the given alpha and body rates (controls neutral)."""
+    jsbsim.FGJSBBase().debug_lvl = 0
+    fdm = jsbsim.FGFDMExec(str(REPO), None)
+    fdm.set_debug_level(0)
+    assert fdm.load_model("ebee")
+    fdm["ic/h-sl-ft"] = 100.0 / FT_M
+    fdm["ic/vt-fps"] = 15.8 / FT_M
+    fdm["ic/alpha-rad"] = alpha_rad
+    fdm["ic/p-rad_sec"] = p_radps
+    fdm["ic/q-rad_sec"] = q_radps
+    fdm.run_ic()
+    return fdm
+
+
+def _qs(fdm):
+    return fdm["aero/qbar-psf"] * fdm["metrics/Sw-sqft"]
+
+
+def test_lift_curve_is_the_x8_one_below_the_stall_with_clmax_051():
+    cl = {a: _ic_fdm(alpha_rad=a)["aero/force/lift_alpha"] / _qs(_ic_fdm(alpha_rad=a)) for a in (0.0, 0.05, 0.12, 0.2)}
+    assert cl[0.0] == pytest.approx(0.0867, abs=1e-3)  # Gryte et al. CL0
+    assert (cl[0.05] - cl[0.0]) / 0.05 == pytest.approx(4.02, rel=0.01)  # CL_alpha
+    assert cl[0.12] == pytest.approx(0.51, abs=0.01)  # CLmax of the stall break
+    assert cl[0.2] < cl[0.12]  # lift falls past the stall
+
+
+def test_roll_and_pitch_damping_are_the_x8_derivatives():
+    fdm = _ic_fdm(p_radps=1.0)
+    b_ft, bi2vel = fdm["metrics/bw-ft"], fdm["aero/bi2vel"]
+    clp = fdm["aero/moment/roll"] / (_qs(fdm) * b_ft) / (bi2vel * fdm["velocities/p-aero-rad_sec"])
+    assert clp == pytest.approx(-0.404, rel=0.02)
+    fdm = _ic_fdm(q_radps=1.0)
+    c_ft, ci2vel = fdm["metrics/cbarw-ft"], fdm["aero/ci2vel"]
+    m0 = 0.0227 - 0.463 * fdm["aero/alpha-rad"]  # static part at this alpha, neutral elevons
+    cmq = (fdm["aero/moment/pitch"] / (_qs(fdm) * c_ft) - m0) / (ci2vel * fdm["velocities/q-aero-rad_sec"])
+    assert cmq == pytest.approx(-1.3012, rel=0.02)
