@@ -119,3 +119,37 @@ def test_loiter_holds_the_ground_circle_in_12_mps_wind(wind_from_deg):
     r = _settled_radius_stats(track)
     assert np.sqrt(np.mean((r - 100.0) ** 2)) < 10.0
     assert np.max(np.abs(r - 100.0)) < 30.0
+
+
+def _reference_loiter(e, n, ve, vn, yaw, ce, cn, radius, direction, period, damping):
+    """AP_L1_Control::update_loiter written out plainly with numpy vectors (ENU, cw-positive cross)."""
+    pos, vel = np.array([e - ce, n - cn]), np.array([ve, vn])
+    vg = np.linalg.norm(vel)
+    l1_m = damping * period * vg / math.pi
+    u = pos / np.linalg.norm(pos)
+    cross = lambda a, b: a[1] * b[0] - a[0] * b[1]   # + when b is clockwise of a
+    xt_cap, lt_cap = cross(u, vel), -(vel @ u)
+    nu = np.clip(math.atan2(xt_cap, lt_cap), -math.pi / 2, math.pi / 2)
+    a_cap = 4 * damping ** 2 * vg ** 2 / l1_m * math.sin(nu)
+    omega = 2 * math.pi / period
+    err = np.linalg.norm(pos) - radius
+    pd = err * omega ** 2 + (-lt_cap) * 2 * damping * omega
+    vt = xt_cap * direction
+    if lt_cap < 0 and vt < 0:
+        pd = max(pd, 0.0)
+    a_circ = direction * (pd + vt ** 2 / max(0.5 * radius, radius + err))
+    if err > 0 and direction * a_cap < direction * a_circ:
+        return a_cap
+    return a_circ
+
+
+def test_loiter_law_matches_a_plain_vector_implementation():
+    rng = np.random.default_rng(42)
+    for _ in range(500):
+        e, n = rng.uniform(-400, 400, 2)
+        ve, vn = rng.uniform(-25, 25, 2)
+        r = rng.uniform(20, 200)
+        d = int(rng.choice([-1, 1]))
+        got, _ = l1.loiter_lateral_accel(e, n, ve, vn, 0.0, 10.0, -20.0, r, d, 15.0, 0.75)
+        assert got == pytest.approx(_reference_loiter(e, n, ve, vn, 0.0, 10.0, -20.0, r, d, 15.0, 0.75), rel=1e-9,
+                                    abs=1e-9)

@@ -169,26 +169,55 @@ class Vehicle:
         """Advance n airframe steps (n / 120 s); the autopilot runs on every 2nd."""
         if n < 0:
             raise UserError(f"vehicle step n = {n!r} must be >= 0")
-        airframe = self.airframe
-        read = self._nav.read
-        update = self.autopilot.update_values
-        dt = self._dt_ap_s
-        while n > 0:
+        if self._phase:                        # finish the tick a previous odd n left open
             k = min(n, AUTOPILOT_DIVIDER - self._phase)
-            airframe.step(self.controls, k)
+            self.airframe.step(self.controls, k)
             self._steps += k
             self._phase += k
             n -= k
             if self._phase == AUTOPILOT_DIVIDER:
                 self._phase = 0
-                battery = self.battery
-                nav = read(self._supply_v)
-                battery.step(nav[13], dt)
-                volts = battery.voltage_v
-                if abs(volts - self._supply_v) > SUPPLY_DEADBAND_V:
-                    airframe.set_supply_voltage(volts)
-                    self._supply_v = volts
-                self.controls = update(*nav[:13], dt)
+                self._tick()
+        ticks, rest = divmod(n, AUTOPILOT_DIVIDER)
+        if ticks:
+            self._run_ticks(ticks)
+        if rest:
+            self.airframe.step(self.controls, rest)
+            self._steps += rest
+            self._phase = rest
+
+    def _tick(self) -> None:
+        """One autopilot tick: read, battery, supply voltage, autopilot (see _run_ticks)."""
+        nav = self._nav.read(self._supply_v)
+        self.battery.step(nav[13], self._dt_ap_s)
+        volts = self.battery.voltage_v
+        if abs(volts - self._supply_v) > SUPPLY_DEADBAND_V:
+            self.airframe.set_supply_voltage(volts)
+            self._supply_v = volts
+        self.controls = self.autopilot.update_values(*nav[:13], self._dt_ap_s)
+
+    def _run_ticks(self, ticks: int) -> None:
+        """`ticks` x (2 airframe steps + _tick), with everything looked up once (the hot loop)."""
+        airframe_step = self.airframe.step
+        read = self._nav.read
+        battery = self.battery
+        battery_step = battery.step
+        update = self.autopilot.update_values
+        dt = self._dt_ap_s
+        supply = self._supply_v
+        controls = self.controls
+        for _ in range(ticks):
+            airframe_step(controls, AUTOPILOT_DIVIDER)
+            nav = read(supply)
+            battery_step(nav[13], dt)
+            volts = battery.voltage_v
+            if abs(volts - supply) > SUPPLY_DEADBAND_V:
+                self.airframe.set_supply_voltage(volts)
+                supply = volts
+            controls = update(*nav[:13], dt)
+        self._supply_v = supply
+        self.controls = controls
+        self._steps += ticks * AUTOPILOT_DIVIDER
 
     def run_for(self, t_s: float) -> None:
         """Advance by t_s simulated seconds (rounded to whole airframe steps)."""
