@@ -356,3 +356,13 @@ def test_supply_voltage_scales_the_saturated_duty(af):
     af.set_supply_voltage(-2.0)  # a collapsed pack delivers nothing
     assert af.fdm["fcs/throttle-cmd-norm"] == 0.0
     af.set_supply_voltage(airframe_mod.MOTOR_MAX_VOLTS)
+
+
+def test_motor_obeys_the_three_constant_model_and_efficiencies_are_physical(af):
+    s, _ = trimmed(af)
+    kv_rpm_per_v, rm_ohm = 1650.0, 0.20  # aircraft/ebee/Engines/ebee_motor.xml
+    back_emf_v = s.motor_rpm / kv_rpm_per_v
+    assert s.winding_current_a == pytest.approx((s.winding_voltage_v - back_emf_v) / rm_ohm, rel=0.02)
+    p_elec = s.motor_current_a * s.motor_voltage_v
+    p_thrust = s.thrust_n * s.airspeed_mps
+    assert 0.3 < p_thrust / p_elec < 0.8  # motor x propeller efficiency of a small electric drive
