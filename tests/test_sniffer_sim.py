@@ -46,6 +46,13 @@ def test_same_seed_same_frames_and_slicing_does_not_matter():
     assert a != make_sniffer(seed=5).frames(0.0, 900.0, TRACK)
 
 
+def test_polling_at_20_hz_gives_the_same_frames():
+    a = make_sniffer(seed=6).frames(0.0, 300.0, TRACK)
+    s = make_sniffer(seed=6)
+    b = [f for k in range(6000) for f in s.frames(k / 20, (k + 1) / 20, TRACK)]
+    assert a == b and len(a) > 20
+
+
 def test_only_the_monitored_channel_is_heard():
     frames = make_sniffer(channel_of=lambda i: 6 if i % 2 == 0 else 11).frames(0.0, 900.0, TRACK)
     assert {f.mac for f in frames} <= {"02:00:00:00:00:00", "02:00:00:00:00:02", "02:00:00:00:00:04"}

@@ -6,6 +6,7 @@
 - sim_15min_5dev_ms: the frames of a 15-minute flight with 5 devices (Android,
   iOS and paper schedules, realistic channel): SimulatedSniffer.frames(0, 900)
   after construction (best of --repeat fresh builds). Target <= 50 ms.
+  Also polled in 18,000 windows of 50 ms, as the co-simulation asks.
 - read_100k_pcap_s: reading 100,000 probe requests from a radiotap pcap (FCS
   verified) into Frames (best of --repeat). Target <= 1 s. Also pcapng.
 """
@@ -47,6 +48,20 @@ def bench_sim(seed: int) -> tuple[float, float, int]:
     return t1 - t0, t2 - t1, len(frames)
 
 
+def bench_polled(seed: int, rate_hz: float = 20.0) -> tuple[float, int]:
+    """The same flight heard in windows of 1/rate_hz s, as the co-simulation polls it."""
+    models = ("android", "ios", "paper", "android", "ios")
+    specs = [EmitterSpec(mac=f"02:00:00:00:00:{i:02x}", eirp_dbm=15.0, probe_model=m, dt_s=10.0, eps_s=5.0) for i, m in enumerate(models)]
+    rng = np.random.default_rng(seed)
+    ems = build_emitters(specs, rng, (1000.0, 1000.0))
+    sn = SimulatedSniffer(ems, LogDistanceChannel(ChannelParams(), (1000.0, 1000.0), len(ems), rng))
+    track = Lawnmower(1000.0, 1000.0, 80.0, 100.0, 15.8)
+    n_win = int(900 * rate_hz)
+    t0 = time.perf_counter()
+    n = sum(len(sn.frames(k / rate_hz, (k + 1) / rate_hz, track)) for k in range(n_win))
+    return time.perf_counter() - t0, n
+
+
 def bench_read(path: Path) -> tuple[float, int]:
     t0 = time.perf_counter()
     r = read_capture(path)
@@ -60,6 +75,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=5)
     args = p.parse_args(argv)
     sims = [bench_sim(s) for s in range(args.repeat)]
+    polled = [bench_polled(s) for s in range(args.repeat)]
     rng = np.random.default_rng(0)
     macs = [f"02:00:00:00:{i // 256:02x}:{i % 256:02x}" for i in range(50)]
     n = 100_000
@@ -78,6 +94,7 @@ def main(argv=None) -> int:
         "sim_15min_5dev_build_ms": round(1e3 * min(s[0] for s in sims), 2),
         "sim_15min_5dev_frames": sims[0][2],
         "sim_target_ms": 50,
+        "sim_15min_5dev_polled_20hz_ms": round(1e3 * min(p[0] for p in polled), 2),
         "read_100k_pcap_s": round(min(r[0] for r in reads), 3),
         "read_100k_pcapng_s": round(min(r[0] for r in reads_ng), 3),
         "read_frames": reads[0][1],

@@ -25,6 +25,7 @@ in [t0, t1) do not depend on how a caller slices time into queries.
 
 from __future__ import annotations
 
+import bisect
 import re
 from dataclasses import dataclass
 
@@ -140,6 +141,8 @@ class Emitter:
         self.channel = int(spec.channel)
         # Generated schedule so far (concatenated blocks).
         self._t = np.empty(0)
+        self._t_list: list[float] = []
+        self._t_end_s = -np.inf
         self._seq = np.empty(0, dtype=np.int64)
         self._mac = np.empty(0, dtype="<U17")
         self._t_next_scan = float(sched_rng.uniform(0.0, self._first_phase_s()))
@@ -225,14 +228,22 @@ class Emitter:
         else:
             macs = np.full(total, s.mac, dtype="<U17")
         self._t = np.concatenate((self._t, t))
+        self._t_list.extend(t.tolist())  # plain floats: bisect on them is ~20x cheaper than numpy scalars
+        self._t_end_s = float(t[-1])
         self._seq = np.concatenate((self._seq, seq))
         self._mac = np.concatenate((self._mac, macs))
+
+    def count_in(self, t0_s: float, t1_s: float) -> int:
+        """How many transmissions fall in [t0_s, t1_s) (cheap: for polling at a high rate)."""
+        while self._t_end_s < t1_s:
+            self._extend()
+        return bisect.bisect_left(self._t_list, t1_s) - bisect.bisect_left(self._t_list, t0_s)
 
     def transmissions(self, t0_s: float, t1_s: float) -> Transmissions:
         """The probe requests sent in [t0_s, t1_s), in time order (t_s (N,), seq (N,), mac (N,))."""
         if t1_s < t0_s:
             raise ValueError(f"transmissions: t1_s={t1_s} < t0_s={t0_s}")
-        while self._t.size == 0 or self._t[-1] < t1_s:
+        while self._t_end_s < t1_s:
             self._extend()
         i0, i1 = np.searchsorted(self._t, [t0_s, t1_s], side="left")
         return Transmissions(self._t[i0:i1].copy(), self._seq[i0:i1].copy(), self._mac[i0:i1].copy(), self.channel)

@@ -39,6 +39,11 @@ class SurveyRecord:
     rx_enu: np.ndarray
 
 
+def _empty_record() -> SurveyRecord:
+    e = np.empty(0)
+    return SurveyRecord(e, e.astype(int), e.astype("<U17"), e.astype(int), e.astype(int), e.astype(bool), np.empty((0, 3)), np.empty((0, 3)))
+
+
 class SimulatedSniffer:
     """emitters: the devices (index i uses the channel's device i);
     channel: LogDistanceChannel or EmpiricalChannel; channel_number: monitored channel."""
@@ -52,7 +57,7 @@ class SimulatedSniffer:
         """All transmissions on the monitored channel in [t0_s, t1_s), heard or not, in time order."""
         parts = []
         for i, em in enumerate(self.emitters):
-            if em.channel != self.channel_number:
+            if em.channel != self.channel_number or em.count_in(t0_s, t1_s) == 0:
                 continue
             tx = em.transmissions(t0_s, t1_s)
             if len(tx) == 0:
@@ -64,14 +69,15 @@ class SimulatedSniffer:
             rssi, heard = self.channel.receive(i, txp, rx, em.eirp_dbm)
             parts.append((t, np.full(t.size, i), tx.mac, tx.seq, rssi, heard, txp, rx))
         if not parts:
-            e = np.empty(0)
-            return SurveyRecord(e, e.astype(int), e.astype("<U17"), e.astype(int), e.astype(int), e.astype(bool), np.empty((0, 3)), np.empty((0, 3)))
+            return _empty_record()
         cols = [np.concatenate(c) for c in zip(*parts)]
         order = np.lexsort((cols[1], cols[0]))  # by time, then device
         return SurveyRecord(*(c[order] for c in cols))
 
     def frames(self, t0_s: float, t1_s: float, rx_position_at: PositionAt) -> list[Frame]:
         """The frames heard in [t0_s, t1_s), in time order."""
+        if not any(em.channel == self.channel_number and em.count_in(t0_s, t1_s) for em in self.emitters):
+            return []  # the common case when polled at a high rate: nothing sent in the window
         s = self.survey(t0_s, t1_s, rx_position_at)
         h = s.heard
         ch = self.channel_number
