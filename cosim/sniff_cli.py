@@ -17,7 +17,7 @@ import json
 import sys
 
 from cosim.errors import UserError
-from cosim.onboard.sniffer import CaptureSource, SnifferStats, open_source
+from cosim.onboard.sniffer import CaptureSource, LiveSource, SnifferStats, open_source
 
 
 def add_arguments(parser) -> None:
@@ -85,6 +85,7 @@ def main(args) -> int:
         source = CaptureSource(spec, args.allow, args.deny, verify_fcs=not args.no_fcs_check)
     summary = _Summary()
     out = sys.stdout
+    live = isinstance(source, LiveSource)  # rows as they arrive, not when a buffer fills
     error = None
     if not args.json:
         out.write("t_s,mac,rssi_dbm,seq,channel\n")
@@ -93,6 +94,8 @@ def main(args) -> int:
             summary.add(f)
             if not args.json:
                 out.write(f"{f.t_s:.6f},{f.mac},{f.rssi_dbm},{f.seq},{f.channel}\n")
+                if live:
+                    out.flush()
     except UserError as exc:
         error = exc
     except KeyboardInterrupt:

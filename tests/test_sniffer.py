@@ -186,6 +186,9 @@ def test_open_source_specs(tmp_path):
             open_source(bad)
     with pytest.raises(UserError, match="iface:nonexistent0"):
         open_source("iface:nonexistent0")
+    # a real raw socket on the loopback interface: not radiotap (or no privilege) -> one clear message
+    with pytest.raises(UserError, match=r"iface:lo: (not a monitor-mode interface|opening a raw socket needs root)"):
+        open_source("iface:lo")
 
 
 def test_channel_numbers_from_frequency():
