@@ -165,6 +165,9 @@ def test_empirical_survey_errors_name_file_and_line(tmp_path):
         EmpiricalChannel(p, np.random.default_rng(0))
     with pytest.raises(UserError, match="survey CSV"):
         EmpiricalChannel(tmp_path / "missing.csv", np.random.default_rng(0))
+    p.write_text("distance_m,rssi_dbm\n" + "900,-88\n" * 30)
+    with pytest.raises(UserError, match="no rows within 0-600 m"):
+        EmpiricalChannel(p, np.random.default_rng(0))
 
 
 def test_channel_params_validation():

@@ -202,6 +202,8 @@ class EmpiricalChannel:
         order = np.argsort(b[keep], kind="stable")
         self._values = r[keep][order]  # RSSI sorted by bin
         self.counts = np.bincount(b[keep], minlength=self.n_bins)
+        if self.counts.sum() == 0:
+            raise UserError(f"survey: no rows within 0-{self.max_distance_m:.0f} m, nothing to draw RSSI from")
         self._start = np.concatenate(([0], np.cumsum(self.counts)[:-1]))
         self.p_heard = self._heard_probability(data, b)
         self._frame_rngs = rng.spawn(n_devices)
