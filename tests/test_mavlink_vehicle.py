@@ -257,7 +257,7 @@ def test_gps_and_ekf_positions_are_noisy_like_the_real_thing():
 def test_gauss_markov_error_has_its_stationary_spread():
     rng = np.random.default_rng(0)
     gm = GaussMarkov3(rng, sigma_h_m=1.5, sigma_v_m=3.0, tau_s=10.0)
-    samples = np.array([gm.at(t).copy() for t in np.arange(0.0, 20000.0, 5.0)])
+    samples = np.array([gm.at(t) for t in np.arange(0.0, 20000.0, 5.0)])
     assert samples[:, 0].std() == pytest.approx(1.5, rel=0.1)
     assert samples[:, 2].std() == pytest.approx(3.0, rel=0.1)
     lag1 = np.corrcoef(samples[:-1, 0], samples[1:, 0])[0, 1]

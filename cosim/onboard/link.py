@@ -229,6 +229,7 @@ class Link:
         self.vehicle: VehicleInfo | None = None
         self.vehicle_time_s = 0.0
         self.custom_mode: int | None = None
+        self._mode_name: str | None = None
         self.last_heartbeat_s: float | None = None   # link clock, last vehicle HEARTBEAT
         self.home: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
         self.last_position: tm.Position | None = None
@@ -263,9 +264,7 @@ class Link:
     @property
     def mode(self) -> str | None:
         """The vehicle's current mode name (ArduPlane names, or 'AUTO.LOITER' style for PX4)."""
-        if self.custom_mode is None:
-            return None
-        return tm.mode_name(self.custom_mode, self.flavour or "ardupilot")
+        return self._mode_name
 
     def seconds_since_heartbeat(self) -> float:
         """Link-clock seconds since the vehicle's last HEARTBEAT (inf before the first)."""
@@ -324,9 +323,10 @@ class Link:
         if kind == "HEARTBEAT":
             self.last_heartbeat_s = now_s
             if msg.custom_mode != self.custom_mode:
-                previous = self.mode
+                previous = self._mode_name
                 self.custom_mode = msg.custom_mode
-                events.append(tm.ModeChange(event.t_s, msg.custom_mode, self.mode, previous))
+                self._mode_name = tm.mode_name(msg.custom_mode, self.vehicle.flavour)
+                events.append(tm.ModeChange(event.t_s, msg.custom_mode, self._mode_name, previous))
         elif kind == "COMMAND_ACK":
             self._on_command_ack(msg, now_s)
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):

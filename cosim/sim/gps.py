@@ -42,20 +42,29 @@ class GpsFix:
 
 
 class GaussMarkov3:
-    """Three independent first-order Gauss-Markov errors (east, north, up), metres."""
+    """Three independent first-order Gauss-Markov errors (east, north, up), metres.
+
+    Plain floats, not numpy arrays: it runs at 5-10 Hz inside the co-simulation
+    loop, where small-array overhead would dominate.
+    """
 
     def __init__(self, rng: np.random.Generator, sigma_h_m: float, sigma_v_m: float, tau_s: float):
         self._rng = rng
-        self._sigma = np.array([sigma_h_m, sigma_h_m, sigma_v_m])
+        self._sigma = (sigma_h_m, sigma_h_m, sigma_v_m)
         self.tau_s = tau_s
-        self.bias_m = self._sigma * rng.standard_normal(3)   # start in the stationary distribution
+        w = rng.standard_normal(3)
+        # Start in the stationary distribution.
+        self.bias_m = tuple(s * float(x) for s, x in zip(self._sigma, w))
         self._t_s: float | None = None
 
-    def at(self, t_s: float) -> np.ndarray:
-        """Bias (3,) in m at time t_s (advancing the process from the previous call)."""
+    def at(self, t_s: float) -> tuple[float, float, float]:
+        """Bias (east, north, up) in m at time t_s (advancing the process from the previous call)."""
         if self._t_s is not None and t_s > self._t_s:
             phi = math.exp(-(t_s - self._t_s) / self.tau_s)
-            self.bias_m = phi * self.bias_m + self._sigma * math.sqrt(1.0 - phi * phi) * self._rng.standard_normal(3)
+            k = math.sqrt(1.0 - phi * phi)
+            w = self._rng.standard_normal(3).tolist()
+            b, s = self.bias_m, self._sigma
+            self.bias_m = (phi * b[0] + s[0] * k * w[0], phi * b[1] + s[1] * k * w[1], phi * b[2] + s[2] * k * w[2])
         self._t_s = t_s
         return self.bias_m
 
@@ -87,10 +96,10 @@ class GpsModel:
         nxt = self.next_fix_s + self.period_s
         self.next_fix_s = nxt if nxt > t_s + 1e-9 else t_s + self.period_s
         b = self._bias.at(t_s)
-        w = self._white_m * self._rng.standard_normal(3)
-        dv = self._vel_noise_mps * self._rng.standard_normal(3)
-        vel = (vel_ned_mps[0] + dv[0], vel_ned_mps[1] + dv[1], vel_ned_mps[2] + dv[2])
-        return GpsFix(t_s, east_m + b[0] + w[0], north_m + b[1] + w[1], up_m + b[2] + w[2], vel,
+        z = self._rng.standard_normal(6).tolist()   # 3 position (white) + 3 velocity noises
+        w, v = self._white_m, self._vel_noise_mps
+        vel = (vel_ned_mps[0] + v * z[3], vel_ned_mps[1] + v * z[4], vel_ned_mps[2] + v * z[5])
+        return GpsFix(t_s, east_m + b[0] + w * z[0], north_m + b[1] + w * z[1], up_m + b[2] + w * z[2], vel,
                       self._h_acc_m, self._v_acc_m, self._satellites)
 
 
