@@ -117,10 +117,6 @@ def test_not_a_capture_and_no_radiotap_are_clear_errors(tmp_path):
         CaptureSource(tmp_path / "missing.pcap")
 
 
-def _pcapng(blocks_le: list[bytes]) -> bytes:
-    return b"".join(blocks_le)
-
-
 def _blk(t, body):
     return struct.pack("<II", t, 12 + len(body)) + body + struct.pack("<I", 12 + len(body))
 
