@@ -102,9 +102,9 @@ def figures(rec, ems, out: Path, area) -> None:
     plt.close(fig)
     # Fig. 3: RSSI vs distance, two profiles
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for dev, colour, label in [(0, "tab:red", f"phone {ems[0].mac}"), (len(ems) - 1, "tab:blue", f"laptop profile {ems[-1].mac}")]:
-        mm = h & (rec.device == dev)
-        ax.scatter(d[mm], rec.rssi_dbm[mm], s=3, alpha=0.5, color=colour, label=label)
+    for dev, colour, size, label in [(len(ems) - 1, "tab:blue", 3, f"laptop profile {ems[-1].mac}"), (0, "tab:red", 9, f"phone {ems[0].mac}")]:
+        mm = h & (rec.device == dev)  # the sparse phone drawn last, on top
+        ax.scatter(d[mm], rec.rssi_dbm[mm], s=size, alpha=0.6, color=colour, label=label)
     ax.set(xlabel="distance (m)", ylabel="RSSI (dBm)", title="RSSI as a function of the distance")
     ax.legend()
     fig.savefig(out / "fig3_rssi_vs_distance.png", dpi=110)
