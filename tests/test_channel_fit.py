@@ -106,3 +106,21 @@ def test_load_survey_frames_errors(tmp_path):
     p.write_text("rssi_dbm,east_m,north_m,up_m,device_east_m,device_north_m,eirp_dbm\n-50,1,x,3,4,5,15\n")
     with pytest.raises(UserError, match="line 2"):
         load_survey_frames(p)
+
+
+def test_channel_report_draws_the_figures_and_prints_the_fit(tmp_path):
+    import json
+
+    scenario = ROOT / "scenarios" / "paper-single.yaml"
+    if not scenario.exists():
+        pytest.skip("no shipped scenario")
+    out = subprocess.run([sys.executable, str(ROOT / "tools" / "channel_report.py"), str(scenario), "--out", str(tmp_path), "--seeds", "3"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert {Path(f).name for f in doc["figures"]} == {"fig2_rssi_map.png", "fig3_rssi_vs_distance.png", "fig4_arrival_rate.png"}
+    assert all((tmp_path / Path(f).name).stat().st_size > 10_000 for f in doc["figures"])
+    assert doc["heard"] > 0 and 1.5 < doc["fitted_channel"]["exponent"] < 3.5
+    assert (tmp_path / "survey.csv").exists()
+    bad = subprocess.run([sys.executable, str(ROOT / "tools" / "channel_report.py"), str(tmp_path / "none.yaml")], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr
