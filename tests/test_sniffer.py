@@ -38,6 +38,12 @@ def test_fixture_captures_give_counts_addresses_and_dbm(name):
     assert dict(r.stats.skipped) == OTHERS
 
 
+def test_a_source_can_be_read_twice():
+    src = CaptureSource(FIX / "probes_le.pcapng")
+    assert list(src) == PROBES and list(src) == PROBES
+    assert src.stats.frames == 8
+
+
 def test_frames_equal_probe_requests_plus_skipped():
     r = read_capture(FIX / "radiotap_ext_vendor.pcap")
     assert r.stats.frames == r.stats.probe_requests + sum(r.stats.skipped.values())

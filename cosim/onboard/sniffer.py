@@ -187,6 +187,7 @@ class CaptureSource:
 
     def __iter__(self) -> Iterator[Frame]:
         p = self._parser
+        p.stats, p.radiotap_seen, self.error = SnifferStats(), False, None  # each pass reads the file afresh
         try:
             yield from p.frames(pcapfile.records(self._buf, self.name))
         except UserError as exc:
