@@ -86,7 +86,9 @@ def test_set_message_interval_and_request_data_stream_change_rates():
     ack = g.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1e5)
     assert ack.result == mavlink2.MAV_RESULT_ACCEPTED
     assert ack.target_system == 255 and ack.target_component == 190
-    assert abs(len(g.of("GLOBAL_POSITION_INT", g.run(10.0))) - 100) <= 1
+    gpi = g.of("GLOBAL_POSITION_INT", g.run(10.0))
+    assert abs(len(gpi) - 100) <= 1
+    assert all(m.time_boot_ms % 100 == 0 for m in gpi)                       # on the 10 Hz grid from boot
     g.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAVLINK_MSG_ID_ATTITUDE, -1)
     g.mav.request_data_stream_send(1, 1, mavlink2.MAV_DATA_STREAM_EXTRA2, 0, 0)        # stop VFR_HUD
     msgs = g.run(5.0)

@@ -88,13 +88,13 @@ class GpsModel:
         self.next_fix_s = 0.0
 
     def due(self, t_s: float) -> bool:
-        return t_s + 1e-9 >= self.next_fix_s
+        return t_s + 1e-6 >= self.next_fix_s
 
     def fix(self, t_s: float, east_m: float, north_m: float, up_m: float,
             vel_ned_mps: tuple[float, float, float]) -> GpsFix:
         """A fix of the true position (m, ENU) and velocity (m/s, NED) at t_s; schedules the next."""
         nxt = self.next_fix_s + self.period_s
-        self.next_fix_s = nxt if nxt > t_s + 1e-9 else t_s + self.period_s
+        self.next_fix_s = nxt if nxt > t_s + 1e-6 else t_s + self.period_s
         b = self._bias.at(t_s)
         z = self._rng.standard_normal(6).tolist()   # 3 position (white) + 3 velocity noises
         w, v = self._white_m, self._vel_noise_mps

@@ -79,6 +79,7 @@ _MSG_NAMES = {v: k for k, v in _MSG_IDS.items()}
 _RELATIVE_FRAMES = (mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _AMSL_FRAMES = (mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT)
 _TERRAIN_FRAMES = (mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
+_EPS_S = 1e-6      # time tolerance: JSBSim's clock is a sum of 1/120 s steps
 _WIND_TAU_S = 10.0  # the EKF's wind estimate is smooth: low-pass the true wind (assumed time constant)
 
 R = mavlink2  # short alias for MAV_RESULT_* below
@@ -184,15 +185,15 @@ class MavlinkVehicle:
             s = self._st()
             self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
             self._fix_latlon_e7 = self._offset_latlon_e7(s, self._fix.east_m - s.east_m, self._fix.north_m - s.north_m)
-        if t_s + 1e-9 >= self._next_heartbeat_s:
+        if t_s + _EPS_S >= self._next_heartbeat_s:
             self._next_heartbeat_s = _next_due(self._next_heartbeat_s, HEARTBEAT_PERIOD_S, t_s)
             self._send_heartbeat()
         if self._send_home:
             self._send_home = False
             self._send_named("HOME_POSITION")
-        if t_s + 1e-9 >= self._next_any_s:
+        if t_s + _EPS_S >= self._next_any_s:
             for name, due_s in self._next_s.items():
-                if t_s + 1e-9 >= due_s:
+                if t_s + _EPS_S >= due_s:
                     self._next_s[name] = _next_due(due_s, self._intervals_s[name], t_s)
                     self._send_named(name)
             self._next_any_s = min(self._next_s.values(), default=math.inf)
@@ -212,8 +213,11 @@ class MavlinkVehicle:
     # ---------------------------------------------------------------- streams
     def _set_rate(self, name: str, hz: float, t_s: float) -> None:
         if hz > 0:
-            self._intervals_s[name] = 1.0 / hz
-            self._next_s[name] = t_s
+            interval = 1.0 / hz
+            self._intervals_s[name] = interval
+            # Keep every stream on its grid from boot (k * interval): streams of commensurate
+            # rates then fall on the same ticks, and the vehicle state is built once for them.
+            self._next_s[name] = math.ceil((t_s - _EPS_S) / interval) * interval
         else:
             self._intervals_s.pop(name, None)
             self._next_s.pop(name, None)
@@ -632,7 +636,7 @@ class MavlinkVehicle:
 def _next_due(due_s: float, period_s: float, now_s: float) -> float:
     """Next send time on a fixed grid; after a gap (or a period shorter than the tick), from now."""
     nxt = due_s + period_s
-    return nxt if nxt > now_s + 1e-9 else now_s + period_s
+    return nxt if nxt > now_s + _EPS_S else now_s + period_s
 
 
 def _i16(value: float) -> int:
