@@ -9,8 +9,8 @@ quantisation to whole dBm.
    above the sensitivity, so near it the heard RSSI is biased upwards
    (missing not at random). We keep frames with RSSI >= T = sensitivity +
    width + 2 dB, where the decode probability is ~99 %, and maximise the
-   likelihood of a normal truncated at T (Tobit-style truncated regression,
-   e.g. Greene, Econometric Analysis, 19.2):
+   likelihood of a normal truncated at T (truncated regression, as in the
+   limited-dependent-variable chapter of Greene, Econometric Analysis):
        log L = sum_i [ log phi((y_i - mu_i)/s) - log s - log(1 - Phi((T - mu_i)/s)) ]
    with mu_i = a - n x_i, x_i = 10 log10 d_i, a = -L_1m. This uses every
    distance, far ones included, without their bias.

@@ -1,8 +1,10 @@
 """Radiotap and 802.11 probe-request parsing, written here on purpose.
 
 Why not a library: dpkt and scapy would be new dependencies for the aircraft's
-companion computer, scapy is slow (about 100x this for 100,000 frames) and
-neither handles every radiotap corner the same way. Radiotap is small and well
+companion computer; scapy builds a Python object per layer of every packet,
+far too slow for the 100,000-frames-per-second budget we hold ourselves to,
+and neither documents how it treats every radiotap corner (vendor namespaces,
+fields after an unknown bit). Radiotap is small and well
 specified (https://www.radiotap.org; Linux net/wireless/radiotap.c is the
 reference walker), and we need four fields of it.
 
@@ -17,7 +19,7 @@ of vendor data follow, so they can be skipped without knowing them. An unknown
 radiotap field stops the walk (its size is unknowable); what was read before it
 is kept.
 
-802.11 (IEEE 802.11-2020 9.2.4, 9.3.3.9): frame control u16 (protocol version
+802.11 (IEEE 802.11-2020, clause 9.2 MAC frame format, 9.3.3 management frames): frame control u16 (protocol version
 bits 0-1, type bits 2-3, subtype bits 4-7), duration u16, addr1, addr2, addr3,
 sequence control u16 (fragment bits 0-3, sequence bits 4-15). A probe request
 is type 0 (management), subtype 4: first byte 0x40. Its source is addr2.

@@ -1,7 +1,7 @@
 """Writing what the simulated sniffer heard as a capture Wireshark / tshark open.
 
 Each frame becomes an 802.11 probe request (management type 0, subtype 4;
-IEEE 802.11-2020 9.3.3.9) behind a radiotap header (https://www.radiotap.org),
+IEEE 802.11-2020 clause 9.3.3) behind a radiotap header (https://www.radiotap.org),
 in a classic pcap (link type 127, LINKTYPE_IEEE802_11_RADIOTAP) or a pcapng file.
 
 Radiotap layout written (little-endian, as radiotap always is), 24 bytes:
