@@ -19,9 +19,10 @@ of vendor data follow, so they can be skipped without knowing them. An unknown
 radiotap field stops the walk (its size is unknowable); what was read before it
 is kept.
 
-802.11 (IEEE 802.11-2020, clause 9.2 MAC frame format, 9.3.3 management frames): frame control u16 (protocol version
-bits 0-1, type bits 2-3, subtype bits 4-7), duration u16, addr1, addr2, addr3,
-sequence control u16 (fragment bits 0-3, sequence bits 4-15). A probe request
+802.11 (IEEE 802.11-2020, clause 9.2 MAC frame format, 9.3.3 management
+frames): frame control u16 (protocol version bits 0-1, type bits 2-3, subtype
+bits 4-7), duration u16, addr1, addr2, addr3, sequence control u16 (fragment
+bits 0-3, sequence bits 4-15). A probe request
 is type 0 (management), subtype 4: first byte 0x40. Its source is addr2.
 """
 
