@@ -310,3 +310,19 @@ def test_garbage_and_malformed_commands_do_not_crash_it():
     g.mav.mission_item_int_send(1, 1, 0, 99, mavlink2.MAV_CMD_NAV_WAYPOINT, 2, 1, 0, 0, 0, 0, 465000000, 66000000, 80)
     assert g.of("MISSION_ACK", g.run(0.5))[0].type == mavlink2.MAV_MISSION_INVALID
     assert len(g.of("HEARTBEAT", g.run(2.0))) == 2                           # still alive
+
+
+def test_altitude_changes_by_command_and_by_position_target():
+    g = Gcs()
+    g.run(1.0)
+    g.command(mavlink2.MAV_CMD_DO_SET_MODE, 1, 15)
+    ack = g.command(mavlink2.MAV_CMD_DO_CHANGE_ALTITUDE, 110.0, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+    assert ack.result == mavlink2.MAV_RESULT_ACCEPTED and g.vehicle.autopilot.up_dem_m == pytest.approx(110.0)
+    assert g.command(mavlink2.MAV_CMD_DO_CHANGE_ALTITUDE, 100.0, 99).result == mavlink2.MAV_RESULT_DENIED
+    mask = 0b0000_1101_1111_1000 & ~mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE   # only z used
+    g.mav.set_position_target_global_int_send(0, 1, 1, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mask,
+                                              0, 0, 95.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    g.run(0.5)
+    assert g.vehicle.autopilot.up_dem_m == pytest.approx(95.0)
+    g.run(60.0)
+    assert g.vehicle.state.up_m == pytest.approx(95.0, abs=4.0)

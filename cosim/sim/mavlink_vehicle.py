@@ -24,10 +24,11 @@ Answers:
   FAILED unless param2 has MAV_DO_REPOSITION_FLAGS_CHANGE_MODE or the aircraft
   is already GUIDED; DENIED for a bad location), NAV_RETURN_TO_LAUNCH,
   NAV_LOITER_UNLIM, MISSION_START, DO_CHANGE_SPEED (FAILED outside GUIDED/AUTO
-  or outside [ARSPD_FBW_MIN, ARSPD_FBW_MAX]), SET_MESSAGE_INTERVAL,
+  or outside [ARSPD_FBW_MIN, ARSPD_FBW_MAX]), DO_CHANGE_ALTITUDE, SET_MESSAGE_INTERVAL,
   GET_MESSAGE_INTERVAL, REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES,
   COMPONENT_ARM_DISARM; anything else MAV_RESULT_UNSUPPORTED (e.g. PX4's DO_ORBIT).
-- SET_MODE (legacy), REQUEST_DATA_STREAM.
+- SET_MODE (legacy), REQUEST_DATA_STREAM, SET_POSITION_TARGET_GLOBAL_INT
+  (altitude only, in GUIDED, as on Plane).
 - The mission protocol both ways (MISSION_COUNT / MISSION_REQUEST_INT /
   MISSION_ITEM_INT / MISSION_ACK, MISSION_REQUEST_LIST, MISSION_CLEAR_ALL;
   seq 0 is home and is not flown; NAV_WAYPOINT items), MISSION_ITEM_INT with
@@ -357,6 +358,16 @@ class MavlinkVehicle:
         elif kind == "SET_MODE":
             ok = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self._set_mode(msg.custom_mode)
             self._ack(mavlink2.MAVLINK_MSG_ID_SET_MODE, R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_FAILED, src)
+        elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
+            # On Plane this changes only the altitude of the GUIDED target (ArduPlane
+            # handle_set_position_target_global_int); ignored in other modes.
+            if int(self.autopilot.mode) == 15 and not msg.type_mask & mavlink2.POSITION_TARGET_TYPEMASK_Z_IGNORE:
+                try:
+                    up_m = self._up_from_frame(msg.coordinate_frame, msg.alt)
+                    if up_m is not None and up_m > 0:
+                        self.autopilot.set_target_altitude(up_m)
+                except (ValueError, UserError):
+                    pass
         elif kind == "REQUEST_DATA_STREAM":
             self._request_data_stream(msg.req_stream_id, msg.req_message_rate if msg.start_stop else 0, t_s)
         elif kind.startswith("MISSION_"):
@@ -397,6 +408,13 @@ class MavlinkVehicle:
             return self._reposition(frame, p, x, y, z)
         if cmd == mavlink2.MAV_CMD_DO_CHANGE_SPEED:
             return self._change_speed(p)
+        if cmd == mavlink2.MAV_CMD_DO_CHANGE_ALTITUDE:
+            # ArduPlane handle_command_int_DO_CHANGE_ALTITUDE: param1 altitude, param2 its frame.
+            up_m = self._up_from_frame(int(p[1]), p[0])
+            if up_m is None or up_m <= 0:
+                return R.MAV_RESULT_DENIED
+            self.autopilot.set_target_altitude(up_m)
+            return R.MAV_RESULT_ACCEPTED
         if cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = _MSG_NAMES.get(int(p[0]))
             if name is None or name in _ONE_SHOT:
