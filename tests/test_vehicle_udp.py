@@ -173,3 +173,39 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
     r = np.hypot(track[:, 0] - centre_e, track[:, 1] - centre_n)
     assert abs(r.mean() - radius) < 6.0 and r.std() < 5.0, (r.mean(), r.std())
     assert abs(track[:, 2].mean() - 85.0) < 5.0
+
+
+def test_onboard_link_over_tcp_with_the_blocking_helpers():
+    """The onboard Link against the served vehicle over TCP, as `cosim search --connect tcp:...` does."""
+    from cosim.onboard.link import Link
+    from cosim.onboard.transport import open_url
+
+    vehicle = Vehicle(ORIGIN, (200.0, 200.0, 80.0, 0.0), seed=2)
+    mv = MavlinkVehicle(vehicle, None, np.random.default_rng(2))
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    stop = threading.Event()
+    thread = threading.Thread(target=run_realtime, args=(mv, f"tcpin:127.0.0.1:{port}"),
+                              kwargs={"speedup": 10.0, "duration_s": 600.0, "stop": stop.is_set}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + GUARD_WALL_S
+    while mv.transport is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    link = Link(open_url(f"tcp:127.0.0.1:{port}"))
+    try:
+        info = link.wait_vehicle(timeout_s=10.0)
+        assert info.flavour == "ardupilot" and (info.sysid, info.compid) == (1, 1)
+        assert link.wait(link.set_mode("GUIDED")).accepted
+        lat, lon, _ = ORIGIN.to_geodetic(400.0, 400.0, 0.0)
+        cmd = link.wait(link.reposition(lat, lon, 90.0, radius_m=65.0))
+        assert cmd.accepted and cmd.tries == 1
+        assert link.wait(link.get_param("WP_LOITER_RAD")).accepted
+        link.wait(link.home_request)
+        assert link.home is not None
+    finally:
+        link.close()
+        stop.set()
+        thread.join(timeout=10.0)
+    assert mv.autopilot.target_en == pytest.approx((400.0, 400.0), abs=0.1)
+    assert int(mv.autopilot.mode) == 15                                   # GUIDED
