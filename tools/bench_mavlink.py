@@ -8,7 +8,8 @@
 2. tick: the cost the MAVLink layer adds to the lock-stepped co-simulation:
    the real Vehicle stepped 1/60 s at a time for `--sim-seconds`, bare and then with
    `MavlinkVehicle.tick()` + `Link.poll()` after every step, at the default stream
-   rates and at a lean set (what a mission needs). The time inside tick()+poll()
+   rates and at a lean set, and - as the co-simulation runs it - every 6 steps
+   (20 Hz) with the rates the onboard mission requests. The time inside tick()+poll()
    is reported per simulated second and per tick; totals as real-time factors
    (fastest of --repeats interleaved runs: the machine is shared).
 Wall time is measured with time.perf_counter (benchmarks only; never in logic).
@@ -61,7 +62,8 @@ def bench_codec(n_rounds: int = 4000) -> dict:
             "us_per_message_encode_decode": round(dt / n * 1e6, 2)}
 
 
-def _fly(sim_seconds: float, rates_hz: dict | None, with_mavlink: bool) -> tuple[float, float, int, int]:
+def _fly(sim_seconds: float, rates_hz: dict | None, with_mavlink: bool,
+         steps_per_tick: int = 2) -> tuple[float, float, int, int]:
     """-> (total wall s, wall s inside tick()+poll(), ticks, messages both ways)."""
     vehicle = Vehicle(ORIGIN, (200.0, 200.0, 80.0, 0.0), seed=1)
     mav = link = None
@@ -69,12 +71,12 @@ def _fly(sim_seconds: float, rates_hz: dict | None, with_mavlink: bool) -> tuple
         a, b = memory_pipe(lambda: vehicle.t_s)
         mav = MavlinkVehicle(vehicle, b, np.random.default_rng(1), rates_hz=rates_hz)
         link = Link(a)
-    ticks = int(round(sim_seconds * 60))
+    ticks = int(round(sim_seconds * 120 / steps_per_tick))
     clock = time.perf_counter
     inside = 0.0
     t0 = clock()
     for _ in range(ticks):
-        vehicle.step(2)
+        vehicle.step(steps_per_tick)
         if with_mavlink:
             t1 = clock()
             mav.tick()
@@ -86,24 +88,35 @@ def _fly(sim_seconds: float, rates_hz: dict | None, with_mavlink: bool) -> tuple
 
 def bench_tick(sim_seconds: float, repeats: int) -> dict:
     """Each variant `repeats` times, interleaved; the fastest run of each (the machine is shared)."""
-    variants = {"vehicle_only": (None, False), "default_rates": (None, True), "lean_rates": (LEAN_RATES_HZ, True)}
+    variants = {"vehicle_only": (None, False, 2), "default_rates": (None, True, 2),
+                "lean_rates": (LEAN_RATES_HZ, True, 2), "vehicle_only_20hz": (None, False, 6),
+                "mission_rates_20hz": (_mission_rates(), True, 6)}
     best: dict[str, tuple] = {}
     for _ in range(repeats):
-        for name, (rates, with_mav) in variants.items():
-            run = _fly(sim_seconds, rates, with_mav)
+        for name, (rates, with_mav, steps) in variants.items():
+            run = _fly(sim_seconds, rates, with_mav, steps)
             if name not in best or run[0] < best[name][0]:
                 best[name] = run
-    wall, _, ticks, _ = best["vehicle_only"]
-    out = {"sim_seconds": sim_seconds, "ticks": ticks, "repeats": repeats,
-           "vehicle_only": {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1)}}
-    for name in ("default_rates", "lean_rates"):
-        wall, inside, _, n = best[name]
-        out[name] = {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1),
+    out = {"sim_seconds": sim_seconds, "repeats": repeats}
+    for name in ("vehicle_only", "vehicle_only_20hz"):
+        wall, _, ticks, _ = best[name]
+        out[name] = {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1), "ticks": ticks}
+    for name in ("default_rates", "lean_rates", "mission_rates_20hz"):
+        wall, inside, ticks, n = best[name]
+        out[name] = {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1), "ticks": ticks,
                      "messages_per_sim_s": round(n / sim_seconds, 1),
                      "mavlink_ms_per_sim_s": round(inside / sim_seconds * 1e3, 3),
                      "mavlink_us_per_tick": round(inside / ticks * 1e6, 2)}
     out["lean_rates"]["rates_hz"] = LEAN_RATES_HZ
+    out["mission_rates_20hz"]["rates_hz"] = _mission_rates()
     return out
+
+
+def _mission_rates() -> dict:
+    """The rates the onboard mission asks for (cosim.onboard.mission), on top of the vehicle's defaults."""
+    from cosim.onboard.mission import MissionConfig
+
+    return dict(MissionConfig.__dataclass_fields__["stream_rates_hz"].default_factory())
 
 
 def main() -> None:
