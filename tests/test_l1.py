@@ -14,7 +14,7 @@ import pytest
 from cosim.sim import l1
 
 G = l1.GRAVITY_MPS2
-BANK_LIMIT = math.radians(42.0)
+BANK_LIMIT = math.radians(45.0)
 
 
 def fly(nav, start_en, heading_deg, airspeed_mps=15.8, wind_en=(0.0, 0.0), t_s=300.0, dt_s=1 / 60,

@@ -30,7 +30,7 @@ class AutopilotParams:
                                          # ground speed into the wind (ArduPlane default 0; an eBee-like
                                          # wing in 12 m/s wind + gusts needs it not to be blown away)
     # --- attitude limits ---
-    bank_limit_deg: float = 42.0         # LIM_ROLL_CD
+    bank_limit_deg: float = 45.0         # LIM_ROLL_CD (ArduPlane default)
     pitch_max_deg: float = 20.0          # LIM_PITCH_MAX
     pitch_min_deg: float = -15.0         # LIM_PITCH_MIN
     # --- L1 navigation ---

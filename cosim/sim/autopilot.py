@@ -306,8 +306,10 @@ class Autopilot:
         cos_phi = math.cos(roll_rad)
         v_min = p.airspeed_min_mps / math.sqrt(cos_phi if cos_phi > 0.3 else 0.3)
         # MIN_GNDSPD_CM: into a strong wind, fly faster through the air by the shortfall.
+        # As ArduPlane, the ground speed along the heading: a wind blowing the
+        # aircraft backwards is a shortfall, not ground speed.
         v_dem = self._airspeed_dem_mps
-        gs_short = p.min_groundspeed_mps - math.hypot(vel_e_mps, vel_n_mps)
+        gs_short = p.min_groundspeed_mps - (vel_e_mps * math.sin(yaw_rad) + vel_n_mps * math.cos(yaw_rad))
         if gs_short > 0.0:
             v_dem += gs_short
         tecs = self._tecs
