@@ -280,3 +280,18 @@ def test_frames_re_placed_by_the_smoothed_track():
     ref.add_batch(gp.x, gp.y)
     pts = np.array([[500.0, 500.0], [700.0, 300.0]])
     assert np.allclose(gp.posterior(pts).mean, ref.posterior(pts).mean, rtol=1e-10)
+
+
+def test_unreachable_loiter_point_does_not_stall_the_search():
+    params = PlannerParams(max_transit_s=120.0, wait_timeout_s=1000.0)
+    planner = Planner(Area(1000.0, 1000.0), params, np.random.default_rng(5))
+    planner.notify_scan_done(0.0)
+    planner.on_measurement(1.0, "aa", -70.0, 100.0, 100.0)
+    d = planner.decide(2.0)
+    assert d.kind == "circle"
+    planner.on_position(3.0, 999.0, 999.0)  # far from the point, forever
+    planner.on_measurement(50.0, "aa", -72.0, 120.0, 100.0)
+    assert planner.decide(100.0) is None  # still in transit
+    assert planner.decide(123.0) is None  # counted as reached (2 + 120 s), but no frame since
+    planner.on_measurement(130.0, "aa", -71.0, 130.0, 100.0)
+    assert planner.decide(131.0).kind == "circle"

@@ -23,6 +23,8 @@ Additions beyond the paper, each named by a parameter:
 - wait_timeout_s: if no frame arrives for that long after reaching a loiter point,
   decide again without new data, away from the silent point (the paper waits).
 - no data at all after the scan: fly to the candidate farthest from the track so far.
+- max_transit_s: a loiter point not reached in that time (wind, geofence) counts as
+  reached, so the search cannot stall.
 - n_local_candidates: extra candidates near the current estimate sharpen the
   argmax beyond the ~50 m spacing of 350 random points (set 0 for the paper's).
 - min_measurements_to_stop: a device is not declared located on fewer points.
@@ -88,6 +90,7 @@ class PlannerParams:
     local_radius_m: float = 100.0
     wait_timeout_s: float = 90.0
     exploit_radius_m: float = 60.0
+    max_transit_s: float = 300.0
     outside_margin_m: float = 200.0
 
     def __post_init__(self):
@@ -95,7 +98,7 @@ class PlannerParams:
             raise UserError(f"planner.{key} {why}, got {getattr(self, key)!r}")
 
         for key in ("lengthscale", "sigma_noise", "sigma_f", "delta_m", "loiter_radius_m", "budget_s",
-                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s", "exploit_radius_m"):
+                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s", "exploit_radius_m", "max_transit_s"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
@@ -188,6 +191,7 @@ class Planner:
         self._track: list[tuple[float, float]] = []  # positions every ~25 m, for the no-data fallback
         self._center: tuple[float, float] | None = None
         self._t_reached: float | None = None
+        self._t_circle = -np.inf  # when the current loiter point was chosen
         self._fresh: set[str] = set()  # MACs heard since the current point was reached
         self._target: str | None = None  # "single"/"sequential"
         self._done: Decision | None = None
@@ -252,20 +256,21 @@ class Planner:
             return self._reject("rssi_non_finite")
         if not np.all(np.isfinite(vals[2:])):
             return self._reject("measurement_position_non_finite")
+        t_s, rssi_dbm, east_m, north_m = (float(v) for v in vals)
         if t_s < self._t_meas:
             return self._reject("measurement_time_backwards")
         if not self.area.contains(east_m, north_m, self.params.outside_margin_m):
             return self._reject("measurement_outside_area")
         if self.params.macs is not None and mac not in self.params.macs:
             return self._reject("mac_not_in_list")
-        self._start_clock(float(t_s))
-        self._t_meas = float(t_s)
+        self._start_clock(t_s)
+        self._t_meas = t_s
         dev = self._devices.get(mac)
         if dev is None:
             dev = self._devices[mac] = _Device(self._model_factory(self.hyper, self.params.prior_mean_dbm))
-        dev.gp.add((float(east_m), float(north_m)), float(rssi_dbm))
-        dev.t_s.append(float(t_s))
-        dev.last_meas_t_s = float(t_s)
+        dev.gp.add((east_m, north_m), rssi_dbm)
+        dev.t_s.append(t_s)
+        dev.last_meas_t_s = t_s
         if self._t_reached is not None and t_s >= self._t_reached:
             self._fresh.add(mac)
 
@@ -323,7 +328,9 @@ class Planner:
         timeout = False
         if self._center is not None:
             if self._t_reached is None:
-                return None
+                if t_s - self._t_circle < self.params.max_transit_s:
+                    return None
+                self._t_reached = t_s  # never got there (wind, geofence): act as if it had
             if not (self._fresh & set(self._active())):
                 if t_s - self._t_reached < self.params.wait_timeout_s:
                     return None
@@ -419,7 +426,7 @@ class Planner:
 
     def _circle(self, t_s: float, center, reason: str, mac: str | None) -> Decision:
         c = (float(center[0]), float(center[1]))
-        self._center, self._t_reached = c, None
+        self._center, self._t_reached, self._t_circle = c, None, float(t_s)
         if self._pos is not None and np.hypot(self._pos[0] - c[0], self._pos[1] - c[1]) <= (
                 self.params.loiter_radius_m + self.params.reach_margin_m):
             self._t_reached = t_s
