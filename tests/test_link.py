@@ -150,7 +150,8 @@ def test_mission_upload_then_auto_flies_the_waypoints():
         closest = np.min(np.hypot(track[:, 0] - e, track[:, 1] - n))
         assert closest < 40.0, (e, n, closest)
     reached = [e.seq for e in rig.events if isinstance(e, tm.MissionProgress) and e.reached]
-    assert reached[:2] == [1, 2]
+    assert reached == [1, 2, 3]                                # the last one when the mission completes
+    assert rig.vehicle.autopilot.mission_done
     assert rig.link.mode == "AUTO"
 
 

@@ -140,6 +140,7 @@ class MavlinkVehicle:
         self._mission_items: list[tuple] = []   # (command, frame, lat_e7, lon_e7, z, p1..p4) incl. home at 0
         self._upload: dict | None = None
         self._last_mission_index = self.autopilot.mission_index
+        self._last_mission_done = self.autopilot.mission_done
         self._wind_ned = None
         self._state = None
         self._t_s = vehicle.t_s
@@ -198,11 +199,18 @@ class MavlinkVehicle:
                     self._next_s[name] = _next_due(due_s, self._intervals_s[name], t_s)
                     self._send_named(name)
             self._next_any_s = min(self._next_s.values(), default=math.inf)
-        index = self.autopilot.mission_index
-        if index != self._last_mission_index:
-            if index > self._last_mission_index and self._mission_items:
-                self._send(self._mav.mission_item_reached_encode(self._last_mission_index + 1))
-            self._last_mission_index = index
+        ap = self.autopilot
+        index, done = ap.mission_index, ap.mission_done
+        if index != self._last_mission_index or done != self._last_mission_done:
+            # MISSION_ITEM_REACHED carries the reached item's seq (home is seq 0); the
+            # last waypoint is "reached" when the mission completes (index stays put).
+            if self._mission_items and int(ap.mode) == 10:
+                if index > self._last_mission_index:
+                    for seq in range(self._last_mission_index + 1, index + 1):
+                        self._send(self._mav.mission_item_reached_encode(seq))
+                if done and not self._last_mission_done:
+                    self._send(self._mav.mission_item_reached_encode(index + 1))
+            self._last_mission_index, self._last_mission_done = index, done
         self._service_upload(t_s)
 
     def run_until(self, t_s: float, steps_per_tick: int = 2) -> None:
@@ -608,6 +616,7 @@ class MavlinkVehicle:
             return mavlink2.MAV_MISSION_INVALID
         self._mission_items = list(items)
         self._last_mission_index = self.autopilot.mission_index
+        self._last_mission_done = self.autopilot.mission_done
         return mavlink2.MAV_MISSION_ACCEPTED
 
     def _service_upload(self, t_s: float) -> None:
