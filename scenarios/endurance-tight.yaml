@@ -1,4 +1,4 @@
-# A pack too small for the whole search: 7 Wh and a 25 % reserve. The mission
+# A pack too small for the whole search: 5.5 Wh and a 25 % reserve. The mission
 # must turn home on its reserve rule and land with the reserve kept.
 name: endurance-tight
 seed: 1
@@ -19,11 +19,11 @@ wind:
 devices:
   - mac: "3c:28:6d:00:00:01"
     position: random
-    eirp_dbm: 15
-    probe: {model: paper, dt_s: 10, eps_s: 5}
+    eirp_dbm: 12
+    probe: {model: paper, dt_s: 6, eps_s: 3}
 channel:
   model: log_distance
-  exponent: 2.2
+  exponent: 2.5
   loss_1m_db: 40
   shadowing_sigma_db: 5
   decorrelation_m: 50
@@ -38,5 +38,5 @@ planner:
   delta_m: 25
   k_stable: 4
   multi: single
-battery: {capacity_wh: 7, reserve_pct: 25}
+battery: {capacity_wh: 5.5, reserve_pct: 25}
 budget: {search_s: 900}

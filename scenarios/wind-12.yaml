@@ -20,11 +20,11 @@ wind:
 devices:
   - mac: "3c:28:6d:00:00:01"
     position: random
-    eirp_dbm: 15
-    probe: {model: paper, dt_s: 10, eps_s: 5}
+    eirp_dbm: 12
+    probe: {model: paper, dt_s: 6, eps_s: 3}
 channel:
   model: log_distance
-  exponent: 2.2
+  exponent: 2.5
   loss_1m_db: 40
   shadowing_sigma_db: 5
   decorrelation_m: 50
