@@ -31,7 +31,7 @@ import time
 import numpy as np
 
 from cosim.onboard import acquisition as acq
-from cosim.onboard.gp import JITTER_REL, GaussianProcess, Hyper, se_kernel
+from cosim.onboard.gp import JITTER_REL, GaussianProcess, Hyper
 
 AREA_M = 1000.0
 HYPER = Hyper.from_scaled(0.2, 4.47, 3.32, AREA_M)  # the paper's values
