@@ -304,3 +304,56 @@ def test_companion_heartbeat_is_1_hz_on_the_link_clock_whatever_the_poll_rate():
             clock["t"] += poll_dt
         hbs = [m for m in peer.drain() if m.get_type() == "HEARTBEAT"]
         assert len(hbs) == 100, (poll_dt, len(hbs))
+
+
+def test_in_progress_ack_holds_the_resends_until_the_final_answer():
+    clock = {"t": 0.0}
+    onboard, far = memory_pipe(lambda: clock["t"])
+    peer = SilentVehicle(far)
+    link = Link(onboard, retry_interval_s=1.0, max_tries=3, request_home=False)
+    link.poll()
+    cmd = link.return_to_launch()
+    for step in range(60):                     # 6 s: the vehicle says "in progress" every 0.5 s
+        clock["t"] += 0.1
+        if step % 5 == 0:
+            peer.mav.command_ack_send(mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink2.MAV_RESULT_IN_PROGRESS)
+        link.poll()
+    assert not cmd.done and cmd.tries == 1                 # never re-sent while in progress
+    peer.mav.command_ack_send(mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH, mavlink2.MAV_RESULT_ACCEPTED)
+    link.poll()
+    assert cmd.done and cmd.accepted and cmd.error is None
+
+
+def test_two_commands_of_one_kind_are_answered_in_order():
+    clock = {"t": 0.0}
+    onboard, far = memory_pipe(lambda: clock["t"])
+    peer = SilentVehicle(far)
+    link = Link(onboard, request_home=False)
+    link.poll()
+    first = link.set_message_interval("GLOBAL_POSITION_INT", 5.0)
+    second = link.set_message_interval("WIND", 0.0)
+    sent = [m for m in peer.drain() if m.get_type() == "COMMAND_LONG"]
+    assert [(m.param1, m.param2) for m in sent] == [(33.0, 200000.0), (168.0, -1.0)]
+    peer.mav.command_ack_send(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_ACCEPTED)
+    peer.mav.command_ack_send(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink2.MAV_RESULT_DENIED)
+    link.poll()
+    assert first.accepted and second.result == mavlink2.MAV_RESULT_DENIED
+
+
+def test_decode_converts_units_and_marks_unknowns():
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    raw = mav.sys_status_encode(0, 0, 0, 0, 11850, -1, -1, 0, 0, 0, 0, 0, 0)
+    b = tm.decode(raw, 7.0)
+    assert (b.t_s, b.voltage_v, b.current_a, b.remaining_pct) == (7.0, 11.85, None, None)
+    cells = [3950, 3940, 3960] + [65535] * 7
+    b = tm.decode(mav.battery_status_encode(0, 0, 0, 0, cells, 250, 1200, 520, 77), 7.0)
+    assert b.voltage_v == pytest.approx(11.85) and b.current_a == 2.5 and b.consumed_mah == 1200
+    assert b.energy_consumed_j == 52000 and b.remaining_pct == 77
+    unix = tm.decode(mav.gps_raw_int_encode(1_704_067_200_000_000, 3, 0, 0, 0, 65535, 65535, 65535, 65535, 255), 9.5)
+    assert unix.t_s == 9.5 and unix.eph is None and unix.satellites is None and unix.h_acc_m is None
+    boot = tm.decode(mav.gps_raw_int_encode(4_200_000, 3, 1, 2, 3000, 90, 150, 1580, 9000, 12), 9.5)
+    assert boot.t_s == 4.2 and boot.eph == 0.9 and boot.groundspeed_mps == 15.8 and boot.course_deg == 90.0
+    w = tm.decode(mav.wind_encode(-90.0, 5.0, 0.2), 1.0)
+    assert w.from_deg == 270.0 and w.speed_mps == 5.0
+    assert tm.decode(mav.statustext_encode(4, b"Mode GUIDED"), 1.0).text == "Mode GUIDED"
+    assert tm.decode(mav.radio_status_encode(0, 0, 0, 0, 0, 0, 0), 1.0) is None
