@@ -41,6 +41,23 @@ link. Events are stamped with the *vehicle's* time (`time_boot_ms`), see
 
 Hooks: `add_hook(fn)` calls `fn(direction, raw, t_s)` for every packet both ways
 ('in' / 'out', the raw MAVLink bytes, vehicle time) - e.g. `TlogWriter.record`.
+
+API (all commands return at once with a Pending* object):
+
+    Link(transport, clock=None, *, sysid=1, compid=191, heartbeat_period_s=1.0,
+         retry_interval_s=1.0, max_tries=5, request_home=True)
+    poll() -> list[TelemetryEvent]
+    set_mode(name_or_number) / set_message_interval(msg, rate_hz) / request_message(msg)
+    request_streams(rates_hz=DEFAULT_RATES_HZ) -> list[PendingCommand]
+    reposition(lat_deg, lon_deg, relative_alt_m, radius_m, clockwise=True)
+    change_speed(airspeed_mps) / return_to_launch() / start_mission()
+    command_long(cmd, p1..p7) / command_int(cmd, frame, p1..p4, x, y, z)
+    upload_mission([(lat_deg, lon_deg, relative_alt_m), ...]) -> PendingMission
+    get_param(name) / set_param(name, value) -> PendingParam
+    wait_vehicle(timeout_s) -> VehicleInfo; wait(pending, timeout_s=None)   (real links)
+    state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, home,
+           last_position, vehicle_time_s, seconds_since_heartbeat(), sent, received
+    RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
 
 from __future__ import annotations
