@@ -206,3 +206,27 @@ def test_new_guided_command_moves_the_circle():
     r = np.hypot(tr.east_m - 500.0, tr.north_m + 300.0)
     assert np.sqrt(np.mean((r - 70.0) ** 2)) < 5.0
     assert abs(tr.up_m.mean() - 90.0) < 1.0
+
+
+def test_set_mission_index_skips_ahead():
+    wps = [(0.0, 300.0, UP), (300.0, 300.0, UP), (300.0, 0.0, UP)]
+    v = fc.make_vehicle(start=(0.0, 0.0, UP, 0.0))
+    v.autopilot.set_mission(wps)
+    v.autopilot.set_mode(Mode.AUTO)
+    v.autopilot.set_mission_index(2)
+    closest = [math.inf] * 3
+    for _ in range(int(60 * fc.SAMPLE_HZ)):
+        v.step(12)
+        s = v.state
+        for i, (e, n, _) in enumerate(wps):
+            closest[i] = min(closest[i], math.hypot(s.east_m - e, s.north_m - n))
+    assert closest[2] < 30.0 and closest[1] > 100.0      # went straight to the third
+    assert v.autopilot.mission_done
+    with pytest.raises(UserError, match="mission index 3"):
+        v.autopilot.set_mission_index(3)
+
+
+def test_update_rejects_a_bad_time_step():
+    v = fc.make_vehicle()
+    with pytest.raises(UserError, match="dt_s"):
+        v.autopilot.update(v.state, 0.0)

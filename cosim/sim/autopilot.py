@@ -210,6 +210,20 @@ class Autopilot:
             assert isinstance(mode, Auto)
             mode.restart(ctx)
 
+    def set_mission_index(self, index: int) -> None:
+        """Fly to waypoint `index` (0-based) next (MISSION_SET_CURRENT); the leg starts from here."""
+        ctx = self._ctx
+        if not ctx.mission:
+            raise UserError("mission index set with no mission loaded")
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(ctx.mission):
+            raise UserError(f"mission index {index!r} is outside 0..{len(ctx.mission) - 1}")
+        ctx.mission_index = index
+        ctx.mission_done = False
+        if self._mode.number == Mode.AUTO and self._pending is None:
+            mode = self._mode
+            assert isinstance(mode, Auto)
+            mode.restart(ctx)
+
     def set_airspeed(self, airspeed_mps: float) -> None:
         """Airspeed demand (DO_CHANGE_SPEED), clamped into [ARSPD_FBW_MIN, ARSPD_FBW_MAX]."""
         v = _finite("airspeed_mps", airspeed_mps)
@@ -273,6 +287,8 @@ class Autopilot:
     # ------------------------------------------------------------------ the tick
     def update(self, state: AirframeState, dt_s: float) -> Controls:
         """One autopilot tick: state (SI) -> elevon/throttle Controls. dt_s: time since the last tick."""
+        if not 0.0 < dt_s < 1.0:
+            raise UserError(f"autopilot dt_s = {dt_s!r} must be in (0, 1) s")
         return self.update_values(
             state.east_m, state.north_m, state.up_m, state.vel_ned_mps[1], state.vel_ned_mps[0],
             state.climb_rate_mps, state.yaw_rad, state.roll_rad, state.pitch_rad, state.p_radps,
