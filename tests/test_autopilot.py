@@ -230,3 +230,10 @@ def test_update_rejects_a_bad_time_step():
     v = fc.make_vehicle()
     with pytest.raises(UserError, match="dt_s"):
         v.autopilot.update(v.state, 0.0)
+
+
+def test_unknown_start_mode_is_a_user_error():
+    with pytest.raises(UserError, match="start mode"):
+        Autopilot(AutopilotParams(), (0.0, 0.0), 100.0, mode=7)
+    with pytest.raises(UserError, match="start mode"):
+        Autopilot(AutopilotParams(), (0.0, 0.0), 100.0, mode=Mode.MANUAL)

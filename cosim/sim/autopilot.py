@@ -89,7 +89,18 @@ class ParamView:
 
 
 class Autopilot:
-    """ArduPlane-like autopilot. Call `update(state, dt_s)` at RATE_HZ; it returns Controls."""
+    """ArduPlane-like autopilot. Call `update(state, dt_s)` at RATE_HZ; it returns Controls.
+
+    Commands: set_mode(Mode | int) -> bool, guided(centre_en, radius_m,
+    clockwise, up_m) (DO_REPOSITION), set_target_altitude(up_m),
+    set_mission([(e, n, up), ...]), set_mission_index(i), set_airspeed(mps)
+    (DO_CHANGE_SPEED), params[...] by ArduPlane name (PARAM_SET).
+    Status: mode, target_en, loiter_radius_m, loiter_clockwise, mission,
+    mission_index, mission_done, airspeed_dem_mps, up_dem_m, home_en,
+    nav_status (NAV_CONTROLLER_OUTPUT). Modes: FBWA (wings level, height
+    held), LOITER, CIRCLE (= LOITER), GUIDED, RTL, AUTO; MANUAL is refused
+    (there is no pilot). The start mode is entered at the first update.
+    """
 
     RATE_HZ = 60
 
@@ -103,7 +114,10 @@ class Autopilot:
         self._ctx = NavContext(params=params, home_e=he, home_n=hn, home_up=hu, up_dem_m=hu)
         self._modes = make_modes()
         self._mode = self._modes[Mode.LOITER]
-        self._pending: Mode | None = Mode(mode)
+        try:
+            self._pending: Mode | None = Mode(mode)
+        except ValueError:
+            raise UserError(f"autopilot start mode {mode!r} is not an ArduPlane mode number") from None
         if self._pending not in self._modes:
             raise UserError(f"autopilot start mode {mode!r} is not supported")
         self._airspeed_dem_mps = params.trim_airspeed_mps
