@@ -14,10 +14,14 @@ Flow:
    GP posterior (Eqs. GPmean, GPvariance), go to the EI argmax (Eq. EI_gauss).
    Measurements heard in transit are added to the GP but trigger nothing.
 3. The estimate is the argmax of the posterior mean over the candidates and the
-   observed points; a device is located when its last k_stable estimates stay
-   within delta_m (stop_rule.py) and EI's next point lies within exploit_radius_m
-   of the estimate - the paper's "final phase is an exploitation phase". A search
-   budget ends everything.
+   observed points (clipped to the area); a device is located when, at k_stable
+   successive decisions with new data, EI's next point lies within
+   exploit_radius_m of the estimate (the paper's "final phase is an exploitation
+   phase") and those k_stable estimates stay within delta_m (stop_rule.py).
+   budget_s, counted from the first input, ends everything.
+4. Optional: fit_hyperparams re-fits (l, sigma, sigma_f) by ML for a device every
+   fit_every new points once it has fit_min_n; replace_positions() re-places all
+   frames (e.g. on the RTS-smoothed track) and re-factorises.
 
 Additions beyond the paper, each named by a parameter:
 - wait_timeout_s: if no frame arrives for that long after reaching a loiter point,
