@@ -326,3 +326,17 @@ def test_altitude_changes_by_command_and_by_position_target():
     assert g.vehicle.autopilot.up_dem_m == pytest.approx(95.0)
     g.run(60.0)
     assert g.vehicle.state.up_m == pytest.approx(95.0, abs=4.0)
+
+
+def test_ftp_requests_get_an_immediate_no_file_answer():
+    import struct
+
+    g = Gcs()
+    g.run(1.0)
+    path = b"@PARAM/param.pck"
+    body = struct.pack("<HBBBBBBI", 41, 0, 4, len(path), 0, 0, 0, 0) + path       # OpenFileRO
+    g.mav.file_transfer_protocol_send(0, 1, 1, list(body.ljust(251, b"\0")))
+    (reply,) = g.of("FILE_TRANSFER_PROTOCOL", g.run(0.2))
+    seq, session, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(reply.payload))
+    assert (seq, opcode, size, req_opcode, reply.payload[12]) == (42, 129, 1, 4, 10)   # NAK, FileNotFound
+    assert (reply.target_system, reply.target_component) == (255, 190)

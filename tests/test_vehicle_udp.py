@@ -167,6 +167,8 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
         out = proc.communicate(timeout=20)[0].decode(errors="replace")
         thread.join(timeout=10.0)
     assert "DO_REPOSITION: ACCEPTED" in out, out[-2000:]
+    assert f"Received {len(vehicle.autopilot.params)} parameters" in out      # the parameter protocol
+    assert "FTP: request timed out" not in out                           # answered, not ignored
     assert 15 in seen["modes"]                                            # GUIDED
     track = np.array([ORIGIN.to_enu(la, lo, al) for t, la, lo, al in seen["track"] if t > 100.0])
     assert len(track) > 100

@@ -35,6 +35,8 @@ Answers:
   current=2 (guided point; GUIDED mode only) and current=3 (altitude change).
 - PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET for the ArduPlane
   parameters the autopilot honours (`autopilot.params`).
+- FILE_TRANSFER_PROTOCOL: answered "file not found" at once (we hold no files),
+  so MAVProxy / QGC fall back to the parameter protocol without a timeout.
 
 Altitudes: the terrain is flat at the origin's height and home is on the
 ground, so relative altitude = ENU up; AMSL = origin.alt_m + up (we take the
@@ -44,6 +46,7 @@ geoid as the ellipsoid).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from collections.abc import Callable
 
@@ -80,6 +83,10 @@ _MSG_NAMES = {v: k for k, v in _MSG_IDS.items()}
 _RELATIVE_FRAMES = (mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 _AMSL_FRAMES = (mavlink2.MAV_FRAME_GLOBAL, mavlink2.MAV_FRAME_GLOBAL_INT)
 _TERRAIN_FRAMES = (mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT, mavlink2.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT)
+# MAVLink FTP opcodes and errors (mavlink.io/en/services/ftp.html) for the "no files" answer.
+_FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS, _FTP_ACK, _FTP_NAK = 1, 2, 128, 129
+_FTP_FILE_OPS = (3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)   # list, open, read, create, ... crc
+_FTP_ERR_UNKNOWN_COMMAND, _FTP_ERR_FILE_NOT_FOUND = 7, 10
 _EPS_S = 1e-6      # time tolerance: JSBSim's clock is a sum of 1/120 s steps
 _WIND_TAU_S = 10.0  # the EKF's wind estimate is smooth: low-pass the true wind (assumed time constant)
 
@@ -376,6 +383,8 @@ class MavlinkVehicle:
                         self.autopilot.set_target_altitude(up_m)
                 except (ValueError, UserError):
                     pass
+        elif kind == "FILE_TRANSFER_PROTOCOL":
+            self._ftp(msg, src)
         elif kind == "REQUEST_DATA_STREAM":
             self._request_data_stream(msg.req_stream_id, msg.req_message_rate if msg.start_stop else 0, t_s)
         elif kind.startswith("MISSION_"):
@@ -385,6 +394,19 @@ class MavlinkVehicle:
                 self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
         elif kind.startswith("PARAM_"):
             self._param_message(kind, msg)
+
+    def _ftp(self, msg, src) -> None:
+        """MAVLink FTP: we hold no files. Answer at once (ACK session resets, NAK the rest) so a
+        ground station falls back to PARAM_REQUEST_LIST without waiting for its FTP timeout."""
+        payload = bytes(msg.payload)
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        if opcode in (_FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS):
+            reply, size, data = _FTP_ACK, 0, b""
+        else:
+            error = _FTP_ERR_FILE_NOT_FOUND if opcode in _FTP_FILE_OPS else _FTP_ERR_UNKNOWN_COMMAND
+            reply, size, data = _FTP_NAK, 1, bytes([error])
+        body = struct.pack("<HBBBBBBI", (seq + 1) % 65536, session, reply, size, opcode, 0, 0, 0) + data
+        self._send(self._mav.file_transfer_protocol_encode(0, src[0], src[1], list(body.ljust(251, b"\0"))))
 
     def _ack(self, command: int, result: int, src) -> None:
         self._send(self._mav.command_ack_encode(command, result, 0, 0, src[0], src[1]))
