@@ -357,3 +357,38 @@ def test_decode_converts_units_and_marks_unknowns():
     assert w.from_deg == 270.0 and w.speed_mps == 5.0
     assert tm.decode(mav.statustext_encode(4, b"Mode GUIDED"), 1.0).text == "Mode GUIDED"
     assert tm.decode(mav.radio_status_encode(0, 0, 0, 0, 0, 0, 0), 1.0) is None
+
+
+def test_commands_params_and_missions_get_through_a_lossy_link():
+    """30 % of packets lost each way: the re-sends still get every request through."""
+    vehicle = Vehicle(ORIGIN, (100.0, 100.0, 80.0, 0.0), seed=6)
+    onboard_end, vehicle_end = memory_pipe(lambda: vehicle.t_s, loss_prob=0.3, rng=np.random.default_rng(6))
+    mav = MavlinkVehicle(vehicle, vehicle_end, np.random.default_rng(6))
+    link = Link(onboard_end, max_tries=10)
+
+    def until(done, seconds=60.0):
+        t_end = vehicle.t_s + seconds
+        while vehicle.t_s < t_end and not done():
+            vehicle.step(2)
+            mav.tick()
+            link.poll()
+        assert done()
+
+    until(lambda: link.connected)
+    cmds = [link.set_mode("GUIDED"), link.change_speed(17.0), link.set_message_interval("WIND", 2.0)]
+    param = link.set_param("WP_LOITER_RAD", 70.0)
+    wps = [ORIGIN.to_geodetic(e, n, 0.0)[:2] + (85.0,) for e, n in [(300, 100), (600, 300), (300, 600), (100, 300)]]
+    until(lambda: all(c.done for c in cmds) and param.done)
+    mission = link.upload_mission(wps)
+    until(lambda: mission.done)
+    # (change_speed may overtake a lost-and-re-sent set_mode and be FAILED outside GUIDED: not checked)
+    assert all(c.accepted for c in cmds[::2]), cmds
+    assert param.accepted and mission.accepted, (param, mission)
+    assert len(vehicle.autopilot.mission) == 4
+    assert onboard_end.writes_dropped > 0 and vehicle_end.writes_dropped > 0
+    assert max(c.tries for c in cmds) > 1                    # some had to be re-sent
+
+
+def test_lossy_pipe_needs_its_generator():
+    with pytest.raises(ValueError, match="needs rng"):
+        memory_pipe(lambda: 0.0, loss_prob=0.1)

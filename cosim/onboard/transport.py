@@ -12,6 +12,8 @@ command layer (`link.py`) and the vehicle endpoint. Both kinds offer:
 `memory_pipe(clock)` returns two connected ends. What one end writes, the other
 reads at its next `read()`: no threads, no buffering surprises, so a lock-stepped
 co-simulation is deterministic. Its clock is the simulation's, handed in.
+`memory_pipe(clock, loss_prob=0.2, rng=...)` loses whole packets at random (seeded),
+to test the retry logic against a poor radio link.
 
 `open_url(url)` opens `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`,
 `tcpin:HOST:PORT` or a serial device (`/dev/ttyUSB0:57600`, `COM3:57600`) through
@@ -42,16 +44,22 @@ class MemoryEnd:
 
     description = "memory"
 
-    def __init__(self, clock: Callable[[], float] | None):
+    def __init__(self, clock: Callable[[], float] | None, loss_prob: float = 0.0, rng=None):
         self._inbox = bytearray()
         self.peer: MemoryEnd | None = None
         self._clock = clock
         self.closed = False
         self.bytes_written = 0
+        self.writes_dropped = 0
+        self._loss_prob = loss_prob
+        self._rng = rng
 
     def write(self, data: bytes) -> None:
         if self.closed or self.peer is None or self.peer.closed:
             return  # a closed pipe swallows bytes, like a dead radio link
+        if self._loss_prob > 0.0 and self._rng.random() < self._loss_prob:
+            self.writes_dropped += 1  # one write = one MAVLink packet: lost whole, as on a radio link
+            return
         self.peer._inbox += data
         self.bytes_written += len(data)
 
@@ -71,9 +79,18 @@ class MemoryEnd:
         return self._clock()
 
 
-def memory_pipe(clock: Callable[[], float] | None = None) -> tuple[MemoryEnd, MemoryEnd]:
-    """Two connected in-memory ends (a, b). `clock` (simulation seconds) serves both."""
-    a, b = MemoryEnd(clock), MemoryEnd(clock)
+def memory_pipe(clock: Callable[[], float] | None = None, *, loss_prob: float = 0.0,
+                rng=None) -> tuple[MemoryEnd, MemoryEnd]:
+    """Two connected in-memory ends (a, b). `clock` (simulation seconds) serves both.
+
+    loss_prob: chance that a write (one packet) is lost, each direction, drawn from
+    `rng` (a numpy Generator; required when loss_prob > 0) - a lossy radio link.
+    """
+    if not 0.0 <= loss_prob < 1.0:
+        raise ValueError(f"loss_prob = {loss_prob!r} must be in [0, 1)")
+    if loss_prob > 0.0 and rng is None:
+        raise ValueError("a lossy memory pipe needs rng (a numpy Generator) for its draws")
+    a, b = MemoryEnd(clock, loss_prob, rng), MemoryEnd(clock, loss_prob, rng)
     a.peer, b.peer = b, a
     return a, b
 

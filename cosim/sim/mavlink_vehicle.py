@@ -146,6 +146,7 @@ class MavlinkVehicle:
         self._next_heartbeat_s = 0.0
         self._mission_items: list[tuple] = []   # (command, frame, lat_e7, lon_e7, z, p1..p4) incl. home at 0
         self._upload: dict | None = None
+        self._last_upload: tuple | None = None   # (src, count, MAV_MISSION_RESULT) of the last finished upload
         self._last_mission_index = self.autopilot.mission_index
         self._last_mission_done = self.autopilot.mission_done
         self._wind_ned = None
@@ -557,6 +558,7 @@ class MavlinkVehicle:
                 self._mission_items = []
                 self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
             else:
+                self._last_upload = None
                 self._upload = {"src": src, "count": msg.count, "items": [], "t_s": t_s, "retries": 0}
                 self._send(self._mav.mission_request_int_encode(src[0], src[1], 0))
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
@@ -605,7 +607,12 @@ class MavlinkVehicle:
 
     def _upload_item(self, msg, lat_e7: int, lon_e7: int, src, t_s: float) -> None:
         up = self._upload
-        if up is None or src != up["src"]:
+        if up is None:
+            done = self._last_upload
+            if done is not None and done[0] == src and msg.seq == done[1] - 1:
+                self._mission_ack(src, done[2])   # our ACK was lost: the sender repeats its last item
+            return
+        if src != up["src"]:
             return
         expected = len(up["items"])
         if msg.seq != expected:
@@ -619,6 +626,7 @@ class MavlinkVehicle:
             return
         self._upload = None
         result = self._accept_mission(up["items"])
+        self._last_upload = (src, up["count"], result)
         self._mission_ack(src, result)
 
     def _accept_mission(self, items: list[tuple]) -> int:
