@@ -246,8 +246,10 @@ class MavlinkVehicle:
                 | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED)
         if mode != 0:  # not MANUAL: ArduPlane adds GUIDED_ENABLED for its navigating modes
             base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
+        # ArduPlane reports CRITICAL while a failsafe is active; ours is the flat battery.
+        state = mavlink2.MAV_STATE_CRITICAL if getattr(self.vehicle.battery, "empty", False) else mavlink2.MAV_STATE_ACTIVE
         self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                              base, mode, mavlink2.MAV_STATE_ACTIVE))
+                                              base, mode, state))
 
     def _latlon_e7(self, east_m, north_m, up_m) -> tuple[int, int, float]:
         lat, lon, alt = self.origin.to_geodetic(east_m, north_m, up_m)
@@ -470,7 +472,6 @@ class MavlinkVehicle:
             name = _MSG_NAMES.get(int(p[0]))
             if name is None:
                 return R.MAV_RESULT_DENIED
-            self._state = None
             self._send_named(name)
             return R.MAV_RESULT_ACCEPTED
         if cmd == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
