@@ -237,3 +237,16 @@ def test_unknown_start_mode_is_a_user_error():
         Autopilot(AutopilotParams(), (0.0, 0.0), 100.0, mode=7)
     with pytest.raises(UserError, match="start mode"):
         Autopilot(AutopilotParams(), (0.0, 0.0), 100.0, mode=Mode.MANUAL)
+
+
+def test_throttle_slew_rate_is_honoured():
+    v = fc.make_vehicle(start=(0.0, 0.0, UP, 0.0))
+    v.autopilot.params["THR_SLEWRATE"] = 50.0            # 50 % per second
+    v.autopilot.set_target_altitude(150.0)               # asks for full throttle at once
+    throttles = []
+    for _ in range(120):                                  # 2 s at the autopilot rate
+        v.step(2)
+        throttles.append(v.controls.throttle)
+    steps = np.abs(np.diff(throttles))
+    assert np.max(steps) <= 0.5 / 60.0 + 1e-12
+    assert throttles[-1] > throttles[0] + 0.3             # and it did open up

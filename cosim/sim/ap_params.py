@@ -44,12 +44,14 @@ class AutopilotParams:
     thr_min_pct: float = 0.0             # THR_MIN
     thr_max_pct: float = 100.0           # THR_MAX
     trim_throttle_pct: float = 45.0      # TRIM_THROTTLE: cruise throttle (start of the integrator)
+    thr_slewrate_pct: float = 100.0      # THR_SLEWRATE: % of full throttle per second
     # --- TECS ---
     tecs_time_const_s: float = 5.0       # TECS_TIME_CONST
     tecs_thr_damp: float = 0.5           # TECS_THR_DAMP
     tecs_ptch_damp: float = 0.3          # TECS_PTCH_DAMP
     tecs_integ_gain: float = 0.2         # TECS_INTEG_GAIN
-    tecs_climb_max_mps: float = 4.0      # TECS_CLMB_MAX
+    tecs_climb_max_mps: float = 5.0      # TECS_CLMB_MAX (the eBee model climbs 8 m/s at full
+                                         # throttle and 16 m/s on a full pack, less on a low one)
     tecs_sink_min_mps: float = 1.5       # TECS_SINK_MIN
     tecs_sink_max_mps: float = 4.0       # TECS_SINK_MAX
     tecs_spd_weight: float = 1.0         # TECS_SPDWEIGHT
@@ -99,6 +101,7 @@ _SI_RANGES = {
     "wp_radius_m": (1.0, 1000.0), "wp_loiter_rad_m": (-5000.0, 5000.0), "rtl_radius_m": (-5000.0, 5000.0),
     "alt_hold_rtl_m": (-1.0, 10000.0),
     "thr_min_pct": (0.0, 100.0), "thr_max_pct": (0.0, 100.0), "trim_throttle_pct": (0.0, 100.0),
+    "thr_slewrate_pct": (1.0, 1000.0),
     "tecs_time_const_s": (1.0, 20.0), "tecs_thr_damp": (0.0, 5.0), "tecs_ptch_damp": (0.0, 5.0),
     "tecs_integ_gain": (0.0, 2.0), "tecs_climb_max_mps": (0.1, 20.0), "tecs_sink_min_mps": (0.1, 10.0),
     "tecs_sink_max_mps": (0.1, 20.0), "tecs_spd_weight": (0.0, 2.0), "tecs_rll2thr": (0.0, 100.0),
@@ -128,6 +131,7 @@ PARAM_TABLE: dict[str, tuple[str, float]] = {
     "THR_MIN": ("thr_min_pct", 1.0),
     "THR_MAX": ("thr_max_pct", 1.0),
     "TRIM_THROTTLE": ("trim_throttle_pct", 1.0),
+    "THR_SLEWRATE": ("thr_slewrate_pct", 1.0),
     "TECS_TIME_CONST": ("tecs_time_const_s", 1.0),
     "TECS_THR_DAMP": ("tecs_thr_damp", 1.0),
     "TECS_PTCH_DAMP": ("tecs_ptch_damp", 1.0),

@@ -143,7 +143,8 @@ class Autopilot:
             integ_gain=p.tecs_integ_gain, climb_max_mps=p.tecs_climb_max_mps, sink_min_mps=p.tecs_sink_min_mps,
             sink_max_mps=p.tecs_sink_max_mps, spd_weight=p.tecs_spd_weight, rll2thr=p.tecs_rll2thr,
             pitch_max_rad=math.radians(p.pitch_max_deg), pitch_min_rad=math.radians(p.pitch_min_deg),
-            thr_min=p.thr_min_pct / 100.0, thr_max=p.thr_max_pct / 100.0, thr_trim=p.trim_throttle_pct / 100.0)
+            thr_min=p.thr_min_pct / 100.0, thr_max=p.thr_max_pct / 100.0, thr_trim=p.trim_throttle_pct / 100.0,
+            thr_slew_per_s=p.thr_slewrate_pct / 100.0)
         self._roll.gains = RateLoopGains(p.rll_tconst_s, p.rll_rate_ff, p.rll_rate_p, p.rll_rate_i,
                                          p.rll_rate_imax, math.radians(p.rll_rate_max_dps))
         self._pitch.gains = RateLoopGains(p.ptch_tconst_s, p.ptch_rate_ff, p.ptch_rate_p, p.ptch_rate_i,

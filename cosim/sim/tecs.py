@@ -41,7 +41,7 @@ class TecsGains:
     thr_damp: float = 0.5            # TECS_THR_DAMP, s
     ptch_damp: float = 0.3           # TECS_PTCH_DAMP, s
     integ_gain: float = 0.2          # TECS_INTEG_GAIN, 1/s
-    climb_max_mps: float = 4.0       # TECS_CLMB_MAX: climb rate at full throttle and trim speed
+    climb_max_mps: float = 5.0       # TECS_CLMB_MAX: climb rate at full throttle and trim speed
     sink_min_mps: float = 1.5        # TECS_SINK_MIN: sink rate at idle and trim speed
     sink_max_mps: float = 4.0        # TECS_SINK_MAX: largest sink rate demanded
     spd_weight: float = 1.0          # TECS_SPDWEIGHT
@@ -52,6 +52,7 @@ class TecsGains:
     thr_min: float = 0.0             # THR_MIN / 100
     thr_max: float = 1.0             # THR_MAX / 100
     thr_trim: float = 0.45           # TRIM_THROTTLE / 100
+    thr_slew_per_s: float = 1.0      # THR_SLEWRATE / 100: full range in one second
     speed_filter_omega_radps: float = 2.0  # complementary speed filter crossover
 
 
@@ -184,7 +185,12 @@ class Tecs:
         # Anti-windup: integrate only while the output is not pushed further into a stop.
         if (thr_unc < g.thr_max or ste_err < 0.0) and (thr_unc > g.thr_min or ste_err > 0.0):
             self._integ_thr = _clamp(integ, -self._thr_span, self._thr_span)
-        self.throttle = _clamp(thr_ff + thr_p + self._integ_thr, g.thr_min, g.thr_max)
+        thr = _clamp(thr_ff + thr_p + self._integ_thr, g.thr_min, g.thr_max)
+        # THR_SLEWRATE: the throttle moves at most this fast (a step would surge the speed
+        # before the slower pitch loop can turn the energy into height).
+        slew = g.thr_slew_per_s * dt_s
+        last = self.throttle
+        self.throttle = _clamp(thr, last - slew, last + slew)
 
         # --- pitch: energy balance ---
         w_p, w_k = (0.0, 1.0) if self.underspeed else (self._w_p, self._w_k)
