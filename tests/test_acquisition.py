@@ -68,3 +68,13 @@ def test_max_aggregation_preserves_each_peak():
     s1, s2 = np.array([1.0, 2.0, 0.1]), np.array([0.5, 0.5, 0.5])
     mu, sd = acq.aggregate_max([m1, m2], [s1, s2])
     assert np.array_equal(mu, [3.0, 0.5, 4.0]) and np.array_equal(sd, [1.0, 2.0, 0.5])
+
+
+def test_ei_with_exploration_margin_equals_monte_carlo():
+    rng = np.random.default_rng(1)
+    mean, std, best, xi = np.array([0.0, 1.0]), np.array([1.0, 2.0]), 0.5, 1.5
+    ei = acq.expected_improvement(mean, std, best, xi)
+    f = mean + std * rng.standard_normal((400_000, 2))
+    mc = np.maximum(0.0, f - best - xi)
+    assert np.all(np.abs(ei - mc.mean(0)) <= 4 * mc.std(0) / np.sqrt(len(f)))
+    assert np.all(ei < acq.expected_improvement(mean, std, best))  # a margin only lowers EI

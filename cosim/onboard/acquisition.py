@@ -28,11 +28,15 @@ class Surrogate(Protocol):
         ...
 
 
-def expected_improvement(mean: np.ndarray, std: np.ndarray, best: float) -> np.ndarray:
-    """Closed-form EI, Eq. (EI_gauss). mean (m,), std (m,) >= 0, best = mu+ -> (m,) >= 0."""
+def expected_improvement(mean: np.ndarray, std: np.ndarray, best: float, xi: float = 0.0) -> np.ndarray:
+    """Closed-form EI, Eq. (EI_gauss). mean (m,), std (m,) >= 0, best = mu+ -> (m,) >= 0.
+
+    xi >= 0 (same units as mean): the exploration margin of Brochu et al. (2010),
+    the paper's BO reference, Eq. 4: improvement counted over mu+ + xi. xi = 0 is the paper.
+    """
     mean = np.asarray(mean, float)
     std = np.asarray(std, float)
-    diff = mean - best
+    diff = mean - best - xi
     pos = std > 0.0
     safe = np.where(pos, std, 1.0)
     u = diff / safe

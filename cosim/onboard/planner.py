@@ -32,6 +32,7 @@ Additions beyond the paper, each named by a parameter:
 - n_local_candidates: extra candidates near the current estimate sharpen the
   argmax beyond the ~50 m spacing of 350 random points (set 0 for the paper's).
 - min_measurements_to_stop: a device is not declared located on fewer points.
+- ei_xi_db: EI's exploration margin xi (Brochu et al. 2010); 0 = the paper.
 - exploit_radius_m: the stop rule also asks that EI exploit the estimate. Without
   it a device heard only from afar keeps its estimate pinned at the best point
   flown (estimates "stable" 300 m off) while the drone serves other devices.
@@ -95,6 +96,7 @@ class PlannerParams:
     wait_timeout_s: float = 90.0
     exploit_radius_m: float = 60.0
     max_transit_s: float = 300.0
+    ei_xi_db: float = 0.0
     outside_margin_m: float = 200.0
 
     def __post_init__(self):
@@ -106,7 +108,7 @@ class PlannerParams:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
-        for key in ("reach_margin_m", "outside_margin_m"):
+        for key in ("reach_margin_m", "outside_margin_m", "ei_xi_db"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
                 bad(key, "must be a finite number >= 0")
@@ -421,7 +423,7 @@ class Planner:
             stds.append(np.sqrt(var))
             best = max(best, float(dev.gp.mean_at_data().max()) - c)  # mu+ over observed points
         mu, sd = (means[0], stds[0]) if len(active) == 1 else acq.aggregate_max(means, stds)
-        ei = acq.expected_improvement(mu, sd, best)
+        ei = acq.expected_improvement(mu, sd, best, self.params.ei_xi_db)
         if timeout and self._center is not None:
             # Silence at this point is information the GP cannot take: look elsewhere.
             far = np.hypot(cands[:, 0] - self._center[0], cands[:, 1] - self._center[1]) > 2 * self.params.loiter_radius_m
