@@ -265,3 +265,56 @@ def test_pwm_mapping_reaches_the_airframe_with_the_right_sign():
     assert c.roll == pytest.approx(0.4) and c.pitch == pytest.approx(0.0)
     assert m.demand([1500, 1500, 0] + [1500] * 13) is None
     assert world.state.up_m == pytest.approx(80.0, abs=0.01)
+
+
+def _free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_cosim_hil_ardupilot_writes_a_run_folder_and_reports_a_silent_sitl(tmp_path):
+    from cosim.cli import main as cosim_main
+
+    port = _free_udp_port()
+    out = tmp_path / "run"
+    rc: list[int] = []
+    argv = ["hil", "ardupilot", SCENARIO, "--set", "wind.turbulence=none", "--airborne", "--port", str(port),
+            "--timeout", "1.0", "--out", str(out)]
+    thread = threading.Thread(target=lambda: rc.append(cosim_main(argv)), daemon=True)
+    thread.start()
+    peer = SitlPeer(port)
+    pwm = [1500, 1500, 1550] + [1500] * 13
+    peer.sock.settimeout(0.1)
+    for _ in range(200):  # first contact: the CLI may still be building the world (bounded: 20 s)
+        try:
+            peer.exchange(0, pwm)
+            break
+        except socket.timeout:
+            continue
+    peer.sock.settimeout(3.0)
+    for k in range(1, RATE):  # 1 s of flight in all, then SITL "dies"
+        peer.exchange(k, pwm)
+    thread.join(timeout=30.0)
+    peer.close()
+    assert rc == [2]  # the silent autopilot is a clear error, not a traceback
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "error" and "no servo packet" in summary["error"]
+    assert summary["bridge"]["frames"] == RATE and summary["sim_time_s"] == pytest.approx(1.0)
+    assert summary["bridge"]["overhead_us_per_frame"] > 0
+    rows = (out / "track.csv").read_text().splitlines()
+    assert rows[0].startswith("t_s,east_m,north_m,up_m") and len(rows) == 1 + 11  # t = 1/400, 0.1, ..., 1.0
+
+
+def test_cosim_hil_bad_mapping_is_a_user_error(tmp_path):
+    from cosim.cli import main as cosim_main
+
+    bad = tmp_path / "map.yaml"
+    bad.write_text("input: pwm\noutputs:\n  left_elevon: {channel: 1}\n  right_elevon: {channel: 1}\n"
+                   "  throttle: {channel: 3, wobble: 2}\n")
+    assert cosim_main(["hil", "ardupilot", SCENARIO, "--mapping", str(bad), "--out", str(tmp_path / "r")]) == 2
+    bad.write_text("input: pwm\noutputs: [1, 2]\n")
+    assert cosim_main(["hil", "ardupilot", SCENARIO, "--mapping", str(bad), "--out", str(tmp_path / "r")]) == 2
+    assert cosim_main(["hil", "px4", SCENARIO, "--rate", "5", "--out", str(tmp_path / "r")]) == 2
