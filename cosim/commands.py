@@ -105,10 +105,12 @@ def vehicle_arguments(p) -> None:
 
 
 def vehicle_main(args) -> int:
+    from cosim.onboard.transport import parse_url
     from cosim.sim.mavlink_vehicle import run_realtime
     from cosim.world import World
 
     scenario = _load(args)
+    parse_url(args.listen)  # a bad URL is an error before anything is started
     if not args.speedup > 0:
         raise UserError(f"--speedup {args.speedup}: must be > 0")
     world = World(scenario)
