@@ -406,6 +406,8 @@ class Link:
         pending._finish(self.vehicle_time_s, error)
 
     def _service_retries(self, now_s: float) -> None:
+        if self._mission is None and not any(self._commands.values()) and not any(self._params.values()):
+            return  # the common tick: nothing awaits an answer
         for queue in self._commands.values():
             for pending in list(queue):
                 if not pending._due(now_s):

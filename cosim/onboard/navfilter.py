@@ -57,6 +57,7 @@ class NavFilter:
         self._fs: list[np.ndarray] = []  # transition into each fix
         self._qs: list[np.ndarray] = []  # process noise into each fix
         self._smoothed: np.ndarray | None = None  # cache (k,6), invalidated by add_fix
+        self._fq_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # fixes come at a steady rate
 
     def _reject(self, reason: str) -> bool:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
@@ -87,7 +88,13 @@ class NavFilter:
             F, Q = np.eye(6), np.zeros((6, 6))
         else:
             dt = t_s - self._t[-1]
-            F, Q = cv_transition(dt), self._q(dt)
+            key = round(dt, 6)
+            fq = self._fq_cache.get(key)
+            if fq is None:
+                if len(self._fq_cache) > 64:
+                    self._fq_cache.clear()
+                fq = self._fq_cache[key] = (cv_transition(dt), self._q(dt))
+            F, Q = fq
             self.kf.predict(F=F, Q=Q)  # x = F x;  P = F P F^T + Q
             self.kf.update(z)  # y = z - H x;  K = P H^T S^-1;  x = x + K y
         self._t.append(float(t_s))
