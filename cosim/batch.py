@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -105,6 +106,10 @@ def run_batch(scenario_path: str, out_dir: Path, runs: int, jobs: int, overrides
             for i in range(runs)]
     started = time.monotonic()
     summaries = []
+    # One BLAS thread per worker: the GP's small matrices gain nothing from more, and
+    # jobs x threads would oversubscribe the cores. Spawned workers read this at import.
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
     # 'spawn' keeps each worker's JSBSim instance and generators independent of the parent.
     with mp.get_context("spawn").Pool(processes=max(1, jobs)) as pool:
         for summary in pool.imap(_run_one, work, chunksize=1):
