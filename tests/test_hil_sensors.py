@@ -187,3 +187,20 @@ def test_same_seed_same_readings():
     b = SensorSuite(LAUSANNE, SensorConfig(), np.random.default_rng(5))
     for _ in range(5):
         assert a.imu(st) == b.imu(st) and a.mag_gauss(st) == b.mag_gauss(st) and a.gps(st, 1.0) == b.gps(st, 1.0)
+
+
+def test_per_frame_path_is_the_same_model_as_the_single_sensors():
+    import dataclasses
+    st = dataclasses.replace(rest_state(LAUSANNE, 0.0, 0.0, 30.0, 0.0), roll_rad=0.3, pitch_rad=-0.1,
+                             p_radps=0.2, q_radps=-0.1, r_radps=0.05, airspeed_mps=15.0)
+    cfg = SensorConfig(accel_noise_mps2=0.0, gyro_noise_radps=0.0, mag_noise_gauss=0.0, baro_noise_pa=0.0,
+                       diff_pressure_noise_pa=0.0)
+    a = SensorSuite(LAUSANNE, cfg, np.random.default_rng(2))
+    b = SensorSuite(LAUSANNE, cfg, np.random.default_rng(2))
+    imu, mag, air = a.frame(st)
+    assert imu == b.imu(st)
+    assert mag == pytest.approx(b.mag_gauss(st), abs=1e-12)
+    assert air == b.air_data(st)
+    noisy = SensorSuite(LAUSANNE, SensorConfig(), np.random.default_rng(4))
+    acc = np.array([noisy.frame(st)[0].accel_body_mps2 for _ in range(3000)])
+    assert acc.std(axis=0) == pytest.approx([0.05] * 3, rel=0.1)

@@ -239,7 +239,9 @@ class ArduPilotJsonBridge:
             if out is None:
                 continue
             self.peer = addr
+            t0 = time.perf_counter_ns()
             self.sock.sendto(out, addr)
+            self.stats.total_ns += time.perf_counter_ns() - t0  # the send is our cost too
             self.stats.answered += 1
             if on_frame is not None:
                 on_frame(self.world)

@@ -119,9 +119,7 @@ class Px4HilBridge:
         """The MAVLink messages for the frame at t_s (the world already advanced), in send order."""
         st = self.world.state
         t_us = int(round(t_s * 1e6))
-        imu = self.sensors.imu(st)
-        mag = self.sensors.mag_gauss(st)
-        air = self.sensors.air_data(st)
+        imu, mag, air = self.sensors.frame(st)
         msgs = [self.mav.hil_sensor_encode(
             t_us, *imu.accel_body_mps2, *imu.gyro_radps, *mag,
             air.abs_pressure_pa / 100.0, air.diff_pressure_pa / 100.0, air.pressure_alt_m, air.temperature_degc,

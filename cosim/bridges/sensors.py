@@ -99,6 +99,20 @@ def field_body(field_ned, roll_rad: float, pitch_rad: float, yaw_rad: float) -> 
     return rotation_body_to_ned(roll_rad, pitch_rad, yaw_rad).T @ np.asarray(field_ned, float)
 
 
+def ned_to_body(v_ned, roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+    """R^T v for one vector, in plain floats: the same maths as field_body() at a third of
+    the cost of building a numpy matrix (it runs every HIL frame)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    n, e, d = v_ned
+    # rows of R^T = columns of R (rotation_body_to_ned)
+    x = cp * cy * n + cp * sy * e - sp * d
+    y = (sr * sp * cy - cr * sy) * n + (sr * sp * sy + cr * cy) * e + sr * cp * d
+    z = (cr * sp * cy + sr * sy) * n + (cr * sp * sy - sr * cy) * e + cr * cp * d
+    return x, y, z
+
+
 def earth_yaw_rate_radps(p_radps: float, q_radps: float, r_radps: float, roll_rad: float, pitch_rad: float) -> float:
     """Heading rate from body rates (Euler kinematics): psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)."""
     return (q_radps * math.sin(roll_rad) + r_radps * math.cos(roll_rad)) / math.cos(pitch_rad)
@@ -165,6 +179,7 @@ class SensorSuite:
         self.rng = rng
         c = config
         self.field_ned_gauss = geomag.field_ned_nt(origin.lat_deg, origin.lon_deg, origin.alt_m, c.decimal_year) * 1e-5
+        self._field = tuple(float(v) for v in self.field_ned_gauss)
         self.accel_bias = rng.normal(0.0, c.accel_bias_mps2, 3)
         self.gyro_bias = rng.normal(0.0, c.gyro_bias_radps, 3)
         self._gps_err_ne = rng.normal(0.0, c.gps_sigma_m, 2)
@@ -193,6 +208,23 @@ class SensorSuite:
         p = state.pressure_pa + c.baro_noise_pa * n[0]
         q = differential_pressure_pa(state.air_density_kgpm3, state.airspeed_mps) + c.diff_pressure_noise_pa * n[1]
         return AirDataReading(p, q, pressure_altitude_m(p), state.temperature_k - 273.15)
+
+    def frame(self, state) -> tuple[ImuReading, tuple[float, float, float], AirDataReading]:
+        """IMU, magnetometer (gauss) and air data for one HIL frame from one draw of 11 normals
+        (the per-frame path of the PX4 bridge; same models as imu(), mag_gauss(), air_data())."""
+        c = self.config
+        w = self.rng.standard_normal(11).tolist()
+        ab, gb = self.accel_bias, self.gyro_bias
+        ax, ay, az = state.accel_body_mps2
+        na, ng, nm = c.accel_noise_mps2, c.gyro_noise_radps, c.mag_noise_gauss
+        imu = ImuReading((ax + ab[0] + na * w[0], ay + ab[1] + na * w[1], az + ab[2] + na * w[2]),
+                         (state.p_radps + gb[0] + ng * w[3], state.q_radps + gb[1] + ng * w[4],
+                          state.r_radps + gb[2] + ng * w[5]))
+        mx, my, mz = ned_to_body(self._field, state.roll_rad, state.pitch_rad, state.yaw_rad)
+        mag = (mx + nm * w[6], my + nm * w[7], mz + nm * w[8])
+        p = state.pressure_pa + c.baro_noise_pa * w[9]
+        q = differential_pressure_pa(state.air_density_kgpm3, state.airspeed_mps) + c.diff_pressure_noise_pa * w[10]
+        return imu, mag, AirDataReading(p, q, pressure_altitude_m(p), state.temperature_k - 273.15)
 
     def gps(self, state, t_s: float) -> GpsFix:
         """A fix at time t_s. The position error is first-order Gauss-Markov with time constant
