@@ -318,3 +318,20 @@ def test_cosim_hil_bad_mapping_is_a_user_error(tmp_path):
     bad.write_text("input: pwm\noutputs: [1, 2]\n")
     assert cosim_main(["hil", "ardupilot", SCENARIO, "--mapping", str(bad), "--out", str(tmp_path / "r")]) == 2
     assert cosim_main(["hil", "px4", SCENARIO, "--rate", "5", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_parameter_file_matches_the_mapping():
+    """aircraft/ebee/ardupilot.parm loads with pymavlink's parameter-file reader and routes
+    elevons and throttle to the channels the mapping file reads."""
+    from pymavlink import mavparm
+
+    params = mavparm.MAVParmDict()
+    assert params.load("aircraft/ebee/ardupilot.parm", use_excludes=False)
+    m = default_mapping("ardupilot")
+    assert params[f"SERVO{m.left_elevon.channel}_FUNCTION"] == 77  # ElevonLeft
+    assert params[f"SERVO{m.right_elevon.channel}_FUNCTION"] == 78  # ElevonRight
+    assert params[f"SERVO{m.throttle.channel}_FUNCTION"] == 70  # Throttle
+    assert params["AIRSPEED_CRUISE"] == pytest.approx(15.8) and params["TRIM_ARSPD_CM"] == 1580
+    assert params["BATT_CAPACITY"] == pytest.approx(24.0 / 11.1 * 1000, rel=0.05)
+    assert 50 <= params["WP_LOITER_RAD"] <= 80
+    assert params["SIM_RATE_HZ"] == RATE

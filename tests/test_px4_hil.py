@@ -292,3 +292,22 @@ def test_no_px4_connecting_gives_a_clear_timeout():
             bridge.serve(max_frames=10, connect_timeout_s=0.2)
     finally:
         bridge.link.close()
+
+
+def test_parameter_file_matches_the_mapping():
+    """aircraft/ebee/px4.params (QGC format) routes servo 1/2 (left/right elevon) and motor 1
+    to the controls[] indices the mapping file reads, in SITL (PWM_MAIN) and HITL (HIL_ACT)."""
+    params = {}
+    for line in open("aircraft/ebee/px4.params"):
+        if line.startswith("#") or not line.strip():
+            continue
+        vid, cid, name, value, kind = line.split("\t")
+        params[name] = float(value) if kind.strip() == "9" else int(value)
+    m = default_mapping("px4")
+    for prefix in ("PWM_MAIN_FUNC", "HIL_ACT_FUNC"):
+        assert params[f"{prefix}{m.left_elevon.channel}"] == 201 and params[f"{prefix}{m.right_elevon.channel}"] == 202
+        assert params[f"{prefix}{m.throttle.channel}"] == 101
+    assert params["CA_SV_CS0_TYPE"] == 5 and params["CA_SV_CS1_TYPE"] == 6  # left / right elevon
+    assert params["CA_SV_CS0_TRQ_R"] < 0 < params["CA_SV_CS1_TRQ_R"]  # + roll raises the right elevon
+    assert params["FW_AIRSPD_TRIM"] == pytest.approx(15.8) and 50 <= params["NAV_LOITER_RAD"] <= 80
+    assert params["FW_LAUN_DETCN_ON"] == 0 and params["BAT1_N_CELLS"] == 3
