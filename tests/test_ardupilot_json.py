@@ -15,6 +15,7 @@ import socket
 import struct
 import threading
 
+import numpy as np
 import pytest
 
 from cosim.bridges.ardupilot_json import ArduPilotJsonBridge, decode_servo_packet
@@ -335,3 +336,55 @@ def test_parameter_file_matches_the_mapping():
     assert params["BATT_CAPACITY"] == pytest.approx(24.0 / 11.1 * 1000, rel=0.05)
     assert 50 <= params["WP_LOITER_RAD"] <= 80
     assert params["SIM_RATE_HZ"] == RATE
+
+
+class _FakeLink:
+    """What TrueTrackFrames reads from the onboard Link: connected, vehicle_time_s."""
+
+    def __init__(self):
+        self.connected = True
+        self.vehicle_time_s = 0.0
+
+
+def test_mission_frames_come_from_the_true_track_on_the_vehicle_clock():
+    from cosim.bridges.hil_mission import TrueTrackFrames
+    from cosim.bridges.mapping import Demand
+
+    sc = load_scenario(SCENARIO, CALM + ["devices.0.position=[100, 900]", "devices.0.probe.dt_s=0.5",
+                                         "devices.0.probe.eps_s=0.1"])
+    world = world_from_scenario(sc, airborne=True)
+    link = _FakeLink()
+    frames = TrueTrackFrames(sc, link)
+    offset = 12.5  # the autopilot booted 12.5 s before the physics started
+    demand = Demand(0.0, 0.0, world.airframe.trim.throttle_at_max_volts)
+    heard = []
+    for k in range(RATE * 20):  # 20 s along the north edge, passing the phone at 100 m
+        world.advance(RATE, demand)
+        frames.record(world)
+        link.vehicle_time_s = world.t_s + offset
+        if k % 40 == 0:
+            heard += frames.frames_until(link.vehicle_time_s)
+    assert frames.offset_s == pytest.approx(offset, abs=1e-9)
+    assert len(heard) > 5
+    t = np.array([f.t_s for f in heard])
+    assert np.all(np.diff(t) >= 0) and t.min() > offset and t.max() <= world.t_s + offset + 1e-9
+    assert {f.mac for f in heard} == {sc.devices[0].mac}
+    # louder where the true track passes closest to the phone (east = 100 m, about t = 6 s)
+    rssi = np.array([f.rssi_dbm for f in heard])
+    t_w = t - offset
+    near = rssi[np.abs(t_w - 100.0 / 15.8) < 3.0]
+    far = rssi[np.abs(t_w - 100.0 / 15.8) > 9.0]
+    assert near.size and far.size and near.mean() > far.mean()
+
+
+def test_mission_hook_reports_an_autopilot_that_never_answers(tmp_path):
+    from cosim.bridges.hil_mission import HilMission
+
+    sc = load_scenario(SCENARIO, CALM)
+    world = world_from_scenario(sc, airborne=True)
+    port = _free_udp_port()
+    m = HilMission(world, f"udpin:127.0.0.1:{port}", tmp_path / "mission", sc, connect_timeout_s=0.3)
+    m.thread.join(timeout=10.0)
+    summary = m.stop()
+    assert summary["connect"] == f"udpin:127.0.0.1:{port}"
+    assert "no MAVLink vehicle answered" in summary["error"]
