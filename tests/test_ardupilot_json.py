@@ -388,3 +388,16 @@ def test_mission_hook_reports_an_autopilot_that_never_answers(tmp_path):
     summary = m.stop()
     assert summary["connect"] == f"udpin:127.0.0.1:{port}"
     assert "no MAVLink vehicle answered" in summary["error"]
+
+
+def test_same_seed_same_answers_byte_for_byte():
+    from cosim.bridges.ardupilot_json import encode_servo_packet
+
+    def run(seed):
+        sc = load_scenario(SCENARIO, [f"seed={seed}"])  # light turbulence, 4 m/s wind: seeded
+        world = world_from_scenario(sc, airborne=True)
+        with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as b:
+            return [b.handle(encode_servo_packet(RATE, k, [1450, 1550, 1600] + [1500] * 13)) for k in range(800)]
+    a, b, c = run(3), run(3), run(4)
+    assert a == b
+    assert a != c  # another seed: other turbulence

@@ -47,6 +47,7 @@ class Px4Peer(threading.Thread):
         self.acks: list = []
         self.error: BaseException | None = None
         self.inject: dict[int, bytes] = {}  # sensor index -> raw bytes to send before answering
+        self.connect_attempts = 1
 
     def run(self):
         try:
@@ -55,7 +56,14 @@ class Px4Peer(threading.Thread):
             self.error = exc
 
     def _run(self):
-        s = socket.create_connection(("127.0.0.1", self.port), timeout=5.0)
+        for attempt in range(self.connect_attempts):  # like simulator_mavlink: retry until we listen
+            try:
+                s = socket.create_connection(("127.0.0.1", self.port), timeout=5.0)
+                break
+            except ConnectionRefusedError:
+                if attempt == self.connect_attempts - 1:
+                    raise
+                threading.Event().wait(0.05)
         s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock = s
         s.sendall(self.tx.heartbeat_encode(common.MAV_TYPE_FIXED_WING, common.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(self.tx))
@@ -311,3 +319,83 @@ def test_parameter_file_matches_the_mapping():
     assert params["CA_SV_CS0_TRQ_R"] < 0 < params["CA_SV_CS1_TRQ_R"]  # + roll raises the right elevon
     assert params["FW_AIRSPD_TRIM"] == pytest.approx(15.8) and 50 <= params["NAV_LOITER_RAD"] <= 80
     assert params["FW_LAUN_DETCN_ON"] == 0 and params["BAT1_N_CELLS"] == 3
+
+
+def test_serial_spec_and_a_missing_board_are_clear_errors(tmp_path):
+    from cosim.bridges.links import DEFAULT_BAUD, parse_serial_spec
+    from cosim.cli import main as cosim_main
+
+    assert parse_serial_spec("/dev/ttyACM0:57600") == ("/dev/ttyACM0", 57600)
+    assert parse_serial_spec("/dev/ttyACM0") == ("/dev/ttyACM0", DEFAULT_BAUD)
+    by_path = "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0"
+    assert parse_serial_spec(by_path) == (by_path, DEFAULT_BAUD)
+    with pytest.raises(BridgeError, match="baud rate 12 is out of range"):
+        parse_serial_spec("/dev/ttyACM0:12")
+    rc = cosim_main(["hil", "px4", SCENARIO, "--serial", str(tmp_path / "no-such-board") + ":921600",
+                     "--out", str(tmp_path / "run")])
+    assert rc == 2
+
+
+def test_cosim_hil_px4_end_to_end_run_folder(tmp_path):
+    import json
+
+    from cosim.cli import main as cosim_main
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    out = tmp_path / "run"
+    rc: list[int] = []
+    argv = ["hil", "px4", SCENARIO, "--set", "wind.turbulence=none", "--airborne", "--port", str(port),
+            "--duration", "1.0", "--connect-timeout", "20", "--out", str(out)]
+    thread = threading.Thread(target=lambda: rc.append(cosim_main(argv)), daemon=True)
+    thread.start()
+    peer = Px4Peer(port, lambda m, t: ([0.0, 0.0, 0.6] + [0.0] * 13, ARMED), 10_000)
+    peer.connect_attempts = 400  # bounded: 20 s while the CLI builds the world
+    peer.start()
+    thread.join(timeout=30.0)
+    peer.close()
+    assert rc == [0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "duration" and summary["sim_time_s"] == pytest.approx(1.0, abs=0.005)
+    assert summary["bridge"]["frames"] == 250 and summary["bridge"]["bad_controls"] == 0
+
+
+class _MemoryLink:
+    """Records what the bridge sends; answers each frame at once (an instantaneous PX4)."""
+
+    def __init__(self):
+        self.tx = common.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.sent: list[bytes] = []
+        self.bridge = None
+
+    def describe(self):
+        return "memory"
+
+    def accept(self, timeout_s):
+        return None
+
+    def send(self, data):
+        self.sent.append(data)
+
+    def recv(self, timeout_s):
+        t_us = int(round(self.bridge.world.t_s * 1e6))
+        return self.tx.hil_actuator_controls_encode(t_us, [0.1, -0.1, 0.6] + [0.0] * 13, ARMED, 1).pack(self.tx)
+
+    def close(self):
+        return None
+
+
+def test_same_seed_same_sensor_stream_byte_for_byte():
+    def run(seed):
+        sc = load_scenario(SCENARIO, [f"seed={seed}"])
+        world = world_from_scenario(sc, airborne=True)
+        link = _MemoryLink()
+        sensors = SensorSuite(sc.area.origin, SensorConfig(), np.random.default_rng(sc.seed))
+        bridge = Px4HilBridge(world, default_mapping("px4"), sensors, link, rate_hz=RATE)
+        link.bridge = bridge
+        bridge.serve(max_frames=500)
+        return link.sent
+    a, b, c = run(3), run(3), run(4)
+    assert a == b and a != c

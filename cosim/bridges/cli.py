@@ -128,7 +128,7 @@ def build_bridge(args, scenario, world):
     if mapping.input != "normalized":
         raise UserError(f"--mapping {mapping.source}: PX4 sends normalised controls, so input must be 'normalized'")
     if args.serial:
-        link, lockstep = SerialLink(args.serial), False
+        link, lockstep = SerialLink(args.serial), False  # BridgeError -> UserError in main()
     else:
         port = args.port if args.port is not None else PX4_BASE_PORT + args.instance
         link, lockstep = TcpServerLink(args.host, port), True

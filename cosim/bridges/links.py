@@ -71,6 +71,26 @@ class TcpServerLink:
         self.server.close()
 
 
+DEFAULT_BAUD = 921600  # PX4's USB MAVLink instance; the USB CDC link ignores it anyway
+
+
+def parse_serial_spec(spec: str) -> tuple[str, int]:
+    """'/dev/ttyACM0:921600' -> ('/dev/ttyACM0', 921600); '/dev/ttyACM0' -> (..., DEFAULT_BAUD).
+
+    Only an all-digit tail is a baud rate (by-path device names contain colons too).
+    Raises BridgeError for an empty device or a baud rate out of range.
+    """
+    device, sep, baud = spec.rpartition(":")
+    if sep and device and baud.isdigit():
+        rate = int(baud)
+        if not 1200 <= rate <= 12_000_000:
+            raise BridgeError(f"--serial {spec!r}: baud rate {rate} is out of range (1200..12000000)")
+        return device, rate
+    if not spec.strip():
+        raise BridgeError("--serial: empty device name (DEVICE[:BAUD], e.g. /dev/ttyACM0:921600)")
+    return spec, DEFAULT_BAUD
+
+
 class SerialLink:
     """A serial device (PX4 HITL over USB): DEVICE or DEVICE:BAUD, default 921600 baud."""
 
@@ -79,9 +99,7 @@ class SerialLink:
             import serial  # pyserial, a pymavlink dependency
         except ImportError:  # pragma: no cover - depends on the install
             raise BridgeError("--serial needs pyserial (pip install pyserial)") from None
-        device, _, baud = spec.rpartition(":") if spec.rsplit(":", 1)[-1].isdigit() else (spec, "", "")
-        self.device = device or spec
-        self.baud = int(baud) if baud else 921600
+        self.device, self.baud = parse_serial_spec(spec)
         try:
             self.port = serial.Serial(self.device, self.baud, timeout=0)
         except (serial.SerialException, ValueError, OSError) as exc:
