@@ -36,6 +36,7 @@ import jsbsim
 import numpy as np
 from scipy.optimize import least_squares
 
+from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
 from cosim.sim.atmosphere import GustProfile, turbulence_settings, wind_ned_mps
@@ -226,26 +227,6 @@ _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(Ai
 _TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
 
 
-def _check_finite(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise UserError(f"{name} must be a finite number, got {value!r}")
-    return v
-
-
-def _check_positive_finite(name: str, value: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise UserError(f"{name} must be a positive finite number, got {value!r}")
-    return v
-
-
 class Airframe:
     """JSBSim eBee stepped at RATE_HZ; see module docstring and docs/interfaces.md."""
 
@@ -298,10 +279,10 @@ class Airframe:
     def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float,
               airspeed_mps: float) -> AirframeState:
         """Start airborne, wings level, trimmed for level flight at airspeed_mps (true)."""
-        east_m, north_m, heading_deg = (_check_finite(n, v) for n, v in
+        east_m, north_m, heading_deg = (finite(n, v) for n, v in
                                         (("east_m", east_m), ("north_m", north_m), ("heading_deg", heading_deg)))
-        up_m = _check_positive_finite("up_m (height above the ground)", up_m)
-        airspeed_mps = _check_positive_finite("airspeed_mps", airspeed_mps)
+        up_m = finite("up_m (height above the ground)", up_m, 0.0, open_lo=True)
+        airspeed_mps = finite("airspeed_mps", airspeed_mps, 0.0, open_lo=True)
         alt_m = self.origin.alt_m + up_m
         trim = self.trim_point(airspeed_mps, alt_m)
         if trim.residual > self.TRIM_TOL:

@@ -14,6 +14,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from cosim.checks import finite
 from cosim.errors import UserError
 
 
@@ -171,12 +172,7 @@ def set_param(params: AutopilotParams, name: str, value: float) -> AutopilotPara
         field, scale = PARAM_TABLE[name]
     except KeyError:
         raise UserError(f"unknown autopilot parameter {name!r}") from None
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"autopilot parameter {name} = {value!r} is not a number") from None
-    if not math.isfinite(value):
-        raise UserError(f"autopilot parameter {name} = {value!r} is not a finite number")
+    value = finite(f"autopilot parameter {name}", value)
     try:
         return dataclasses.replace(params, **{field: value / scale})
     except UserError as exc:

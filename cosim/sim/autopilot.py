@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.sim.l1 import GRAVITY_MPS2
 from cosim.sim.airframe import AirframeState, Controls
@@ -43,16 +44,6 @@ class NavStatus:
     alt_error_m: float             # demanded minus actual height
     airspeed_error_mps: float      # demanded minus actual airspeed
     xtrack_error_m: float          # + left of the leg / outside the circle
-
-
-def _finite(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"{name} = {value!r} is not a number") from None
-    if not math.isfinite(v):
-        raise UserError(f"{name} = {value!r} is not a finite number")
-    return v
 
 
 class ParamView:
@@ -108,9 +99,9 @@ class Autopilot:
                  mode: Mode = Mode.LOITER):
         if not isinstance(params, AutopilotParams):
             raise UserError(f"autopilot params must be AutopilotParams, got {type(params).__name__}")
-        he = _finite("home east_m", home_en[0])
-        hn = _finite("home north_m", home_en[1])
-        hu = _finite("home_up_m", home_up_m)
+        he = finite("home east_m", home_en[0])
+        hn = finite("home north_m", home_en[1])
+        hu = finite("home_up_m", home_up_m)
         self._ctx = NavContext(params=params, home_e=he, home_n=hn, home_up=hu, up_dem_m=hu)
         self._modes = make_modes()
         self._mode = self._modes[Mode.LOITER]
@@ -177,13 +168,13 @@ class Autopilot:
 
     def guided(self, center_en, radius_m: float, clockwise: bool = True, up_m: float | None = None) -> None:
         """Circle `center_en` (east, north m) at `radius_m` (> 0) and switch to GUIDED (DO_REPOSITION)."""
-        ce = _finite("guided centre east_m", center_en[0])
-        cn = _finite("guided centre north_m", center_en[1])
-        r = _finite("guided radius_m", radius_m)
+        ce = finite("guided centre east_m", center_en[0])
+        cn = finite("guided centre north_m", center_en[1])
+        r = finite("guided radius_m", radius_m)
         if r <= 0.0:
             raise UserError(f"guided radius_m = {radius_m!r} must be > 0")
         if up_m is not None:
-            up_m = _finite("guided up_m", up_m)
+            up_m = finite("guided up_m", up_m)
             if up_m <= 0.0:
                 raise UserError(f"guided up_m = {up_m!r} must be above the ground (> 0)")
         ctx = self._ctx
@@ -197,7 +188,7 @@ class Autopilot:
 
     def set_target_altitude(self, up_m: float) -> None:
         """New height demand (m above ground) for the current mode (SET_POSITION_TARGET on Plane)."""
-        up_m = _finite("target up_m", up_m)
+        up_m = finite("target up_m", up_m)
         if up_m <= 0.0:
             raise UserError(f"target up_m = {up_m!r} must be above the ground (> 0)")
         self._ctx.up_dem_m = up_m
@@ -210,7 +201,7 @@ class Autopilot:
         for i, wp in enumerate(waypoints):
             if len(wp) != 3:
                 raise UserError(f"mission waypoint {i} = {wp!r} must be (east_m, north_m, up_m)")
-            e, n, u = (_finite(f"mission waypoint {i} {k}", v) for k, v in zip(("east_m", "north_m", "up_m"), wp))
+            e, n, u = (finite(f"mission waypoint {i} {k}", v) for k, v in zip(("east_m", "north_m", "up_m"), wp))
             if u <= 0.0:
                 raise UserError(f"mission waypoint {i} up_m = {u!r} must be above the ground (> 0)")
             wps.append((e, n, u))
@@ -241,7 +232,7 @@ class Autopilot:
 
     def set_airspeed(self, airspeed_mps: float) -> None:
         """Airspeed demand (DO_CHANGE_SPEED), clamped into [ARSPD_FBW_MIN, ARSPD_FBW_MAX]."""
-        v = _finite("airspeed_mps", airspeed_mps)
+        v = finite("airspeed_mps", airspeed_mps)
         if v <= 0.0:
             raise UserError(f"airspeed_mps = {airspeed_mps!r} must be > 0")
         p = self._ctx.params

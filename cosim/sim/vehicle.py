@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
 from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState
@@ -33,20 +34,6 @@ AUTOPILOT_DIVIDER = 2   # airframe steps per autopilot tick: 120 Hz / 60 Hz
 # The motor's supply voltage is rewritten when the battery's terminal voltage has
 # moved by more than this (0.1 % of a 3S pack: below the ESC's own resolution).
 SUPPLY_DEADBAND_V = 0.01
-
-
-def _check(name: str, value, lo: float | None = None, hi: float | None = None, open_lo: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise UserError(f"vehicle {name} = {value!r} is not a number") from None
-    if not math.isfinite(v):
-        raise UserError(f"vehicle {name} = {value!r} is not a finite number")
-    if lo is not None and (v <= lo if open_lo else v < lo):
-        raise UserError(f"vehicle {name} = {value!r} must be {'>' if open_lo else '>='} {lo}")
-    if hi is not None and v > hi:
-        raise UserError(f"vehicle {name} = {value!r} must be <= {hi}")
-    return v
 
 
 _NAV_PROPERTIES = (
@@ -127,12 +114,12 @@ class Vehicle:
                  aircraft_dir: str | Path | None = None, model: str = "ebee"):
         if len(start) != 4:
             raise UserError(f"vehicle start = {start!r} must be (east_m, north_m, up_m, heading_deg)")
-        east = _check("start east_m", start[0])
-        north = _check("start north_m", start[1])
-        up = _check("start up_m", start[2], 0.0, open_lo=True)
-        heading = _check("start heading_deg", start[3])
-        airspeed = _check("airspeed_mps", airspeed_mps, 0.0, open_lo=True)
-        _check("battery_capacity_wh", battery_capacity_wh, 0.0, open_lo=True)
+        east = finite("vehicle start east_m", start[0])
+        north = finite("vehicle start north_m", start[1])
+        up = finite("vehicle start up_m", start[2], 0.0, open_lo=True)
+        heading = finite("vehicle start heading_deg", start[3])
+        airspeed = finite("vehicle airspeed_mps", airspeed_mps, 0.0, open_lo=True)
+        finite("vehicle battery_capacity_wh", battery_capacity_wh, 0.0, open_lo=True)
         self.origin = origin
         self.airframe = Airframe(origin) if aircraft_dir is None else Airframe(origin, aircraft_dir, model)
         self.airframe.reset(east, north, up, heading, airspeed)
@@ -221,7 +208,7 @@ class Vehicle:
 
     def run_for(self, t_s: float) -> None:
         """Advance by t_s simulated seconds (rounded to whole airframe steps)."""
-        self.step(int(round(_check("run_for t_s", t_s, 0.0) * Airframe.RATE_HZ)))
+        self.step(int(round(finite("vehicle run_for t_s", t_s, 0.0) * Airframe.RATE_HZ)))
 
     # ------------------------------------------------------------------ status
     @property
