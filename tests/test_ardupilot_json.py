@@ -14,6 +14,7 @@ import re
 import socket
 import struct
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +25,8 @@ from cosim.bridges.mapping import default_mapping
 from cosim.bridges.world import world_from_scenario
 from cosim.scenario import load_scenario
 
-SCENARIO = "scenarios/paper-single.yaml"
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = str(REPO / "scenarios" / "paper-single.yaml")
 CALM = ["wind.speed_mps=0", "wind.turbulence=none"]
 RATE = 400
 
@@ -327,7 +329,7 @@ def test_parameter_file_matches_the_mapping():
     from pymavlink import mavparm
 
     params = mavparm.MAVParmDict()
-    assert params.load("aircraft/ebee/ardupilot.parm", use_excludes=False)
+    assert params.load(str(REPO / "aircraft" / "ebee" / "ardupilot.parm"), use_excludes=False)
     m = default_mapping("ardupilot")
     assert params[f"SERVO{m.left_elevon.channel}_FUNCTION"] == 77  # ElevonLeft
     assert params[f"SERVO{m.right_elevon.channel}_FUNCTION"] == 78  # ElevonRight

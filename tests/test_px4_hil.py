@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import socket
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +26,8 @@ from cosim.bridges.sensors import SensorConfig, SensorSuite
 from cosim.bridges.world import world_from_scenario
 from cosim.scenario import load_scenario
 
-SCENARIO = "scenarios/paper-single.yaml"
+REPO = Path(__file__).resolve().parents[1]
+SCENARIO = str(REPO / "scenarios" / "paper-single.yaml")
 CALM = ["wind.speed_mps=0", "wind.turbulence=none"]
 RATE = 250
 
@@ -306,7 +308,7 @@ def test_parameter_file_matches_the_mapping():
     """aircraft/ebee/px4.params (QGC format) routes servo 1/2 (left/right elevon) and motor 1
     to the controls[] indices the mapping file reads, in SITL (PWM_MAIN) and HITL (HIL_ACT)."""
     params = {}
-    for line in open("aircraft/ebee/px4.params"):
+    for line in (REPO / "aircraft" / "ebee" / "px4.params").read_text().splitlines():
         if line.startswith("#") or not line.strip():
             continue
         vid, cid, name, value, kind = line.split("\t")
