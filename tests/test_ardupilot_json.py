@@ -215,10 +215,10 @@ def test_32_channel_packet_and_frame_rate_change(rig):
 def test_json_is_strict_finite_and_readable_by_sim_json_parser(rig):
     world, bridge, peer = rig
     d, text = peer.exchange(0, [1500, 1500, 1550] + [1500] * 13)
-    for key in ("timestamp", "imu", "position", "velocity", "quaternion", "airspeed", "velocity_wind"):
+    for key in ("timestamp", "imu", "position", "velocity", "attitude", "quaternion", "airspeed", "velocity_wind"):
         assert key in d
     nums = [d["timestamp"], d["airspeed"], *d["imu"]["gyro"], *d["imu"]["accel_body"], *d["position"],
-            *d["velocity"], *d["quaternion"], *d["velocity_wind"], d["battery"]["voltage"], d["battery"]["current"]]
+            *d["velocity"], *d["attitude"], *d["quaternion"], *d["velocity_wind"], d["battery"]["voltage"], d["battery"]["current"]]
     assert all(isinstance(v, float) and math.isfinite(v) for v in nums)
     assert sim_json_vector(text, "imu", "gyro") == pytest.approx(d["imu"]["gyro"])
     assert sim_json_vector(text, "imu", "accel_body") == pytest.approx(d["imu"]["accel_body"])
@@ -226,6 +226,8 @@ def test_json_is_strict_finite_and_readable_by_sim_json_parser(rig):
     # strstr("velocity") must land on velocity, not velocity_wind
     assert sim_json_vector(text, "", "velocity") == pytest.approx(d["velocity"])
     assert sim_json_vector(text, "", "quaternion") == pytest.approx(d["quaternion"])
+    assert sim_json_vector(text, "", "attitude") == pytest.approx(d["attitude"])
+    assert euler_from_quaternion(d["quaternion"]) == pytest.approx(d["attitude"][:2], abs=1e-9)
     q = d["quaternion"]
     assert math.isclose(sum(c * c for c in q), 1.0, rel_tol=1e-9)
     # position is NED from the origin: start (0, 1000) east/north at 80 m up

@@ -8,7 +8,9 @@ Protocol (libraries/SITL/SIM_JSON.cpp and examples/JSON/readme.md):
 * We answer each to the sender's address with one JSON object wrapped in "\\n":
   timestamp (s, physics time), imu.gyro (body rad/s), imu.accel_body (specific
   force, m/s^2), position (NED m from home), velocity (NED m/s), quaternion
-  (w, x, y, z), airspeed, velocity_wind (NED m/s), battery {voltage, current}.
+  (w, x, y, z; used when present) and attitude (roll, pitch, yaw; for SIM_JSON
+  versions before quaternion support), airspeed, velocity_wind (NED m/s),
+  battery {voltage, current}.
   SIM_JSON's parser finds keys with strstr() and reads vectors with
   sscanf("[%f, %f, %f]") right after `"key":` - so no space after the colon and
   "velocity" must come before "velocity_wind" in the text. We write exactly that.
@@ -92,8 +94,9 @@ def encode_state_json(t_s: float, state, position_ned, battery=None) -> bytes:
     from cosim.bridges.sensors import quaternion_from_euler
 
     gyro = (state.p_radps, state.q_radps, state.r_radps)
-    quat = quaternion_from_euler(state.roll_rad, state.pitch_rad, state.yaw_rad)
-    nums = (t_s, *gyro, *state.accel_body_mps2, *position_ned, *state.vel_ned_mps, *quat,
+    euler = (state.roll_rad, state.pitch_rad, state.yaw_rad)
+    quat = quaternion_from_euler(*euler)
+    nums = (t_s, *gyro, *state.accel_body_mps2, *position_ned, *state.vel_ned_mps, *euler, *quat,
             state.airspeed_mps, *state.wind_ned_mps)
     bat = ""
     if battery is not None:
@@ -106,7 +109,7 @@ def encode_state_json(t_s: float, state, position_ned, battery=None) -> bytes:
     text = (f'\n{{"timestamp":{float(t_s)!r},'
             f'"imu":{{"gyro":{_vec(gyro)},"accel_body":{_vec(state.accel_body_mps2)}}},'
             f'"position":{_vec(position_ned)},"velocity":{_vec(state.vel_ned_mps)},'
-            f'"quaternion":{_vec(quat)},"airspeed":{float(state.airspeed_mps)!r},'
+            f'"attitude":{_vec(euler)},"quaternion":{_vec(quat)},"airspeed":{float(state.airspeed_mps)!r},'
             f'"velocity_wind":{_vec(state.wind_ned_mps)}{bat}}}\n')
     return text.encode("ascii")
 
