@@ -401,3 +401,30 @@ def test_same_seed_same_sensor_stream_byte_for_byte():
         return link.sent
     a, b, c = run(3), run(3), run(4)
     assert a == b and a != c
+
+
+def test_px4_restart_resets_the_world_and_lockstep_resumes():
+    world, bridge = make_bridge()
+    trim = world.trim
+    first = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 1.0), 100)  # leaves after 100 frames
+    second = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 0.5), 10_000)
+    second.connect_attempts = 200
+
+    def relay():
+        first.start()
+        first.join(timeout=10.0)
+        first.close()  # PX4 SITL stopped ...
+        second.start()  # ... and started again
+    t = threading.Thread(target=relay, daemon=True)
+    t.start()
+    try:
+        bridge.serve(max_frames=250, connect_timeout_s=10.0, reconnect=True)
+    finally:
+        t.join(timeout=10.0)
+        second.close()
+        bridge.link.close()
+    assert bridge.stats.restarts == 1 and world.resets == 1
+    assert second.sensors[0].time_usec == 4000  # the new PX4 starts from a fresh clock
+    t2 = np.array([s.time_usec for s in second.sensors])
+    assert np.all(np.diff(t2) == 4000)
+    assert world.state.east_m == pytest.approx(world.start.east_m + 15.8 * world.t_s, rel=0.1)

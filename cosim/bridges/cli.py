@@ -176,7 +176,8 @@ def main(args) -> int:
         if args.firmware == "ardupilot":
             bridge.serve(duration_s=args.duration, idle_timeout_s=args.timeout, on_frame=on_frame)
         else:
-            bridge.serve(duration_s=args.duration, connect_timeout_s=args.connect_timeout, on_frame=on_frame)
+            bridge.serve(duration_s=args.duration, connect_timeout_s=args.connect_timeout, on_frame=on_frame,
+                         reconnect=not args.serial)  # a restarted PX4 SITL reconnects; a board's USB does not
     except BridgeError as exc:
         ended, error = "error", str(exc)
     except KeyboardInterrupt:

@@ -3,3 +3,7 @@
 
 class BridgeError(RuntimeError):
     """A silent or vanished peer, a port that cannot be bound, a physics state that diverged."""
+
+
+class PeerClosed(BridgeError):
+    """The autopilot closed its connection (PX4 SITL stopped or restarted)."""

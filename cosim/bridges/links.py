@@ -12,7 +12,7 @@ from __future__ import annotations
 import select
 import socket
 
-from cosim.bridges.errors import BridgeError
+from cosim.bridges.errors import BridgeError, PeerClosed
 
 PX4_BASE_PORT = 4560
 
@@ -37,6 +37,9 @@ class TcpServerLink:
         return f"TCP {self.host}:{self.port}"
 
     def accept(self, timeout_s: float) -> None:
+        if self.conn is not None:  # a new PX4 after the last one left
+            self.conn.close()
+            self.conn = None
         self.server.settimeout(timeout_s)
         try:
             conn, addr = self.server.accept()
@@ -50,7 +53,7 @@ class TcpServerLink:
         try:
             self.conn.sendall(data)
         except OSError as exc:
-            raise BridgeError(f"PX4 at {self.peer} went away while we were sending: {exc}") from None
+            raise PeerClosed(f"PX4 at {self.peer} went away while we were sending: {exc}") from None
 
     def recv(self, timeout_s: float) -> bytes:
         """Bytes available within timeout_s (b'' if none). Raises BridgeError when the peer closed."""
@@ -60,9 +63,9 @@ class TcpServerLink:
         try:
             data = self.conn.recv(65536)
         except OSError as exc:
-            raise BridgeError(f"PX4 at {self.peer}: connection error {exc}") from None
+            raise PeerClosed(f"PX4 at {self.peer}: connection error {exc}") from None
         if not data:
-            raise BridgeError(f"PX4 at {self.peer} closed the connection")
+            raise PeerClosed(f"PX4 at {self.peer} closed the connection")
         return data
 
     def close(self) -> None:

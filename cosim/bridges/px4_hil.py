@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from cosim.bridges.errors import BridgeError
+from cosim.bridges.errors import BridgeError, PeerClosed
 from cosim.bridges.mapping import SAFE, ActuatorMapping, Demand
 from cosim.bridges.sensors import SensorSuite, quaternion_from_euler
 
@@ -66,6 +66,7 @@ class Px4BridgeStats:
     gps: int = 0
     ground_truth: int = 0
     commands_acked: int = 0
+    restarts: int = 0  # PX4 reconnected (SITL restarted): the world was reset
     armed: bool = False
     world_ns: int = 0  # stepping the world (JSBSim + state building)
     total_ns: int = 0  # our work per frame: world + sensors + encode + send + parse (not the wait)
@@ -244,16 +245,40 @@ class Px4HilBridge:
         self.stats.wait_ns += time.perf_counter_ns() - tw
         self.stats.total_ns += busy
 
+    def _restart(self) -> None:
+        """A new PX4 is coming: the world and our bookkeeping go back to the start."""
+        self.world.reset()
+        self.demand = SAFE
+        self._got_controls = False
+        self._last_controls_t_us = -1
+        self._next_gps_s = self._next_truth_s = self._next_1hz_s = 0.0
+        self._pace_t0 = None
+        self.rx = mavlink2.MAVLink(None)
+        self.rx.robust_parsing = True
+        self.stats.restarts += 1
+
     def serve(self, duration_s: float | None = None, max_frames: int | None = None, connect_timeout_s: float = 60.0,
-              on_frame=None) -> Px4BridgeStats:
-        """Wait for PX4, then run frames until duration_s of simulated time or max_frames."""
+              on_frame=None, reconnect: bool = False) -> Px4BridgeStats:
+        """Wait for PX4, then run frames until duration_s of simulated time or max_frames.
+
+        reconnect: when PX4 closes the connection (SITL stopped or restarted), reset the
+        world and wait up to connect_timeout_s for the next PX4 instead of ending.
+        """
         self.link.accept(connect_timeout_s)
         while True:
             if duration_s is not None and self.world.t_s >= duration_s:
                 break
             if max_frames is not None and self.stats.frames >= max_frames:
                 break
-            self.step_frame()
+            try:
+                self.step_frame()
+            except PeerClosed as exc:
+                if not reconnect:
+                    raise
+                log.warning("PX4 bridge: %s; resetting the world and waiting for PX4 to reconnect", exc)
+                self._restart()
+                self.link.accept(connect_timeout_s)
+                continue
             if on_frame is not None:
                 on_frame(self.world)
         return self.stats
