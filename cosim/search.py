@@ -27,6 +27,7 @@ from cosim.onboard.sniffer import open_source
 from cosim.onboard.tlog import TlogWriter
 from cosim.onboard.transport import open_url
 from cosim.scenario import Scenario
+from cosim.world import seed_streams
 
 POLL_PERIOD_S = 0.01
 
@@ -35,16 +36,9 @@ class ReportedPositionFrames:
     """Simulated phones heard from where the vehicle says it is (GLOBAL_POSITION_INT)."""
 
     def __init__(self, scenario: Scenario, link: Link):
-        from cosim.sim.emitters import build_emitters
-        from cosim.sim.sniffer_sim import SimulatedSniffer
-        from cosim.world import TrackBuffer, build_channel, emitter_specs
+        from cosim.world import TrackBuffer, build_radio
 
-        ss = np.random.SeedSequence(scenario.seed)
-        _, emitter_ss, channel_ss, _, _ = ss.spawn(5)
-        size = (scenario.area.width_m, scenario.area.height_m)
-        self.emitters = build_emitters(emitter_specs(scenario), np.random.default_rng(emitter_ss), size)
-        self.sniffer = SimulatedSniffer(self.emitters, build_channel(scenario, np.random.default_rng(channel_ss)),
-                                        scenario.channel.wifi_channel)
+        self.emitters, self.sniffer = build_radio(scenario)
         self.origin = scenario.area.origin
         self.link = link
         self.track = TrackBuffer()
@@ -94,7 +88,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
         mission = Mission(link, frames, mission_config(scenario), logs,
-                          np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(5)[4]))
+                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]))
         while not mission.finished:
             mission.tick()
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:

@@ -47,6 +47,26 @@ def build_vehicle(scenario: Scenario, seed: int) -> Vehicle:
     return vehicle
 
 
+# Every random stream of a run, spawned from SeedSequence(seed) in this order.
+SEED_STREAMS = ("turbulence", "emitters", "channel", "gps", "onboard", "hil_sensors")
+
+
+def seed_streams(seed: int) -> dict[str, np.random.SeedSequence]:
+    return dict(zip(SEED_STREAMS, np.random.SeedSequence(seed).spawn(len(SEED_STREAMS))))
+
+
+def build_radio(scenario: Scenario) -> tuple[list, SimulatedSniffer]:
+    """The scenario's phones and the sniffer that hears them through its channel.
+
+    The same streams in every front end (co-simulation, `cosim search` with sim:,
+    HIL), so one scenario and seed place the phones in the same spots."""
+    streams = seed_streams(scenario.seed)
+    size = (scenario.area.width_m, scenario.area.height_m)
+    emitters = build_emitters(emitter_specs(scenario), np.random.default_rng(streams["emitters"]), size)
+    channel = build_channel(scenario, np.random.default_rng(streams["channel"]))
+    return emitters, SimulatedSniffer(emitters, channel, scenario.channel.wifi_channel)
+
+
 class TrackBuffer:
     """The aircraft's true position at every co-simulation tick, for placing frames in time."""
 
@@ -79,14 +99,12 @@ class World:
 
     def __init__(self, scenario: Scenario):
         self.scenario = scenario
-        ss = np.random.SeedSequence(scenario.seed)
-        turbulence_ss, emitter_ss, channel_ss, gps_ss, self.onboard_seed = ss.spawn(5)
-        self.vehicle = build_vehicle(scenario, int(turbulence_ss.generate_state(1)[0] % 2**31))
-        size = (scenario.area.width_m, scenario.area.height_m)
-        self.emitters = build_emitters(emitter_specs(scenario), np.random.default_rng(emitter_ss), size)
-        self.channel = build_channel(scenario, np.random.default_rng(channel_ss))
-        self.sniffer = SimulatedSniffer(self.emitters, self.channel, scenario.channel.wifi_channel)
-        self.mav = MavlinkVehicle(self.vehicle, gps_rng=np.random.default_rng(gps_ss), gps_rate_hz=scenario.gps.rate_hz)
+        streams = seed_streams(scenario.seed)
+        self.onboard_seed = streams["onboard"]
+        self.vehicle = build_vehicle(scenario, int(streams["turbulence"].generate_state(1)[0] % 2**31))
+        self.emitters, self.sniffer = build_radio(scenario)
+        self.mav = MavlinkVehicle(self.vehicle, gps_rng=np.random.default_rng(streams["gps"]),
+                                  gps_rate_hz=scenario.gps.rate_hz)
         self.track = TrackBuffer()
         self._heard_until_s = 0.0
         self.frames_heard = 0

@@ -132,9 +132,11 @@ def build_bridge(args, scenario, world):
     else:
         port = args.port if args.port is not None else PX4_BASE_PORT + args.instance
         link, lockstep = TcpServerLink(args.host, port), True
-    # The sensor suite draws from its own stream of the scenario seed (spawn index 7: clear
-    # of the five streams cosim.world uses), so adding HIL never shifts the phones or channel.
-    rng = np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(8)[7])
+    # The sensor suite draws from its own stream of the scenario seed, so adding HIL
+    # never shifts the phones or the channel.
+    from cosim.world import seed_streams
+
+    rng = np.random.default_rng(seed_streams(scenario.seed)["hil_sensors"])
     sensors = SensorSuite(scenario.area.origin, SensorConfig(gps_rate_hz=scenario.gps.rate_hz,
                                                              gps_sigma_m=scenario.gps.sigma_m), rng)
     return Px4HilBridge(world, mapping, sensors, link, rate_hz=args.rate, ground_truth_hz=args.ground_truth,

@@ -36,17 +36,9 @@ class TrueTrackFrames:
     """Scenario phones heard from the world's true positions, stamped with vehicle time."""
 
     def __init__(self, scenario, link):
-        from cosim.sim.emitters import build_emitters
-        from cosim.sim.sniffer_sim import SimulatedSniffer
-        from cosim.world import TrackBuffer, build_channel, emitter_specs
+        from cosim.world import TrackBuffer, build_radio
 
-        # The same streams cosim.world / cosim.search use for the phones and the channel.
-        ss = np.random.SeedSequence(scenario.seed)
-        _, emitter_ss, channel_ss, _, _ = ss.spawn(5)
-        size = (scenario.area.width_m, scenario.area.height_m)
-        self.emitters = build_emitters(emitter_specs(scenario), np.random.default_rng(emitter_ss), size)
-        self.sniffer = SimulatedSniffer(self.emitters, build_channel(scenario, np.random.default_rng(channel_ss)),
-                                        scenario.channel.wifi_channel)
+        self.emitters, self.sniffer = build_radio(scenario)  # the phones of cosim run / cosim search
         self.link = link
         self.track = TrackBuffer()
         self.lock = threading.Lock()
@@ -131,7 +123,9 @@ class HilMission:
             self.frames = TrueTrackFrames(self.scenario, link)
             self._ready.set()
             link.wait_vehicle(self.connect_timeout_s)
-            rng = np.random.default_rng(np.random.SeedSequence(self.scenario.seed).spawn(5)[4])
+            from cosim.world import seed_streams
+
+            rng = np.random.default_rng(seed_streams(self.scenario.seed)["onboard"])
             self.mission = Mission(link, self.frames, mission_config(self.scenario), logs, rng)
             while not self.mission.finished and not self._stop.is_set():
                 self.mission.tick()
