@@ -24,7 +24,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cosim.onboard.area import Area
-from cosim.onboard.energy import leg_time_s, wind_to_en
+from cosim.onboard.energy import leg, leg_energy_wh, wind_to_en
 from cosim.onboard.scan import scan_waypoints
 from cosim.scenario import Scenario
 from cosim.sim.flight_card import fly, make_vehicle
@@ -82,11 +82,12 @@ class Budget:
         return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
 
 
-def worst_home_time_s(area: Area, home_en, airspeed_mps: float, wind_en, n: int = 11) -> float:
-    """The longest straight flight home from any point of the area (a grid including the corners)."""
-    xs = np.linspace(0.0, area.width_m, n)
-    ys = np.linspace(0.0, area.height_m, n)
-    return max(leg_time_s((x, y), home_en, airspeed_mps, wind_en) for x in xs for y in ys)
+def worst_home(area: Area, home_en, airspeed_mps: float, wind_en, power_w: float, n: int = 11) -> tuple[float, float]:
+    """(time s, energy Wh) of the costliest straight flight home from a point of the area
+    (a grid that includes the corners)."""
+    points = [(x, y) for x in np.linspace(0.0, area.width_m, n) for y in np.linspace(0.0, area.height_m, n)]
+    p = max(points, key=lambda q: leg_energy_wh(q, home_en, airspeed_mps, wind_en, power_w))
+    return leg(p, home_en, airspeed_mps, wind_en)[0], leg_energy_wh(p, home_en, airspeed_mps, wind_en, power_w)
 
 
 def budget(scenario: Scenario, power: PowerModel | None = None) -> Budget:
@@ -96,12 +97,12 @@ def budget(scenario: Scenario, power: PowerModel | None = None) -> Budget:
     wind_en = wind_to_en(w.speed_mps, w.from_deg)
     area = Area(scenario.area.width_m, scenario.area.height_m)
     path = [f.start_en] + scan_waypoints(area, scenario.planner.n_init)
-    scan_s = sum(leg_time_s(a, c, f.airspeed_mps, wind_en) for a, c in zip(path, path[1:]))
+    legs = list(zip(path, path[1:]))
+    scan_s = sum(leg(a, c, f.airspeed_mps, wind_en)[0] for a, c in legs)
+    scan_wh = sum(leg_energy_wh(a, c, f.airspeed_mps, wind_en, power.cruise_w) for a, c in legs)
     search_s = max(0.0, scenario.budget.search_s - scan_s)
-    home_s = worst_home_time_s(area, f.home_en, f.airspeed_mps, wind_en)
-    scan_wh = power.cruise_w * scan_s / 3600.0
+    home_s, home_wh = worst_home(area, f.home_en, f.airspeed_mps, wind_en, power.cruise_w)
     search_wh = max(power.loiter_w, power.cruise_w) * search_s / 3600.0
-    home_wh = power.cruise_w * home_s / 3600.0
     reserve_wh = b.capacity_wh * b.reserve_pct / 100.0
     needed = scan_wh + search_wh + home_wh + reserve_wh
     spare_wh = b.capacity_wh - reserve_wh - home_wh - scan_wh

@@ -3,6 +3,13 @@
 Pure wind-triangle arithmetic shared by the pre-flight budget (`cosim check`)
 and the mission, which commands RTL when the energy left reaches the cost of
 the way home plus the reserve.
+
+Into a strong headwind the autopilot does what ArduPlane does with MIN_GNDSPD:
+it raises the airspeed (up to ARSPD_FBW_MAX) to keep a minimum ground speed.
+That leg then takes longer and costs more power; the power is scaled with the
+cube of airspeed (parasitic drag dominates above cruise), an upper bound for
+this airframe. A leg that would need more than the maximum airspeed cannot be
+flown at all (infinite time).
 """
 
 from __future__ import annotations
@@ -10,21 +17,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-# Fly home at least this much faster over the ground than the wind allows; a
-# wind that leaves less cannot be flown against at all.
-MIN_GROUNDSPEED_MPS = 2.0
+MIN_GROUNDSPEED_MPS = 5.0  # ArduPlane MIN_GNDSPD_CM / 100, as our autopilot flies it
+MAX_AIRSPEED_MPS = 25.0  # ARSPD_FBW_MAX
+
+
+def wind_components(track_rad: float, wind_to_en: tuple[float, float]) -> tuple[float, float]:
+    """(along, across) the ground track of bearing track_rad (0 = north, clockwise), m/s."""
+    de, dn = math.sin(track_rad), math.cos(track_rad)
+    return (wind_to_en[0] * de + wind_to_en[1] * dn, -wind_to_en[0] * dn + wind_to_en[1] * de)
 
 
 def groundspeed_along(track_rad: float, airspeed_mps: float, wind_to_en: tuple[float, float]) -> float:
-    """Ground speed (m/s) flying a ground track of bearing `track_rad` (0 = north, clockwise).
-
-    Wind triangle: the heading is chosen to cancel the cross-track wind, so
-    gs = w_along + sqrt(Va^2 - w_cross^2). Returns 0 when the wind is too strong.
-    wind_to_en: the wind vector (east, north) in m/s, pointing where it blows to.
-    """
-    de, dn = math.sin(track_rad), math.cos(track_rad)
-    w_along = wind_to_en[0] * de + wind_to_en[1] * dn
-    w_cross = -wind_to_en[0] * dn + wind_to_en[1] * de
+    """Ground speed (m/s) on a ground track at `airspeed_mps`: gs = w_along + sqrt(Va^2 - w_cross^2)
+    (the heading cancels the cross wind). 0 when the cross wind alone exceeds the airspeed."""
+    w_along, w_cross = wind_components(track_rad, wind_to_en)
     if abs(w_cross) >= airspeed_mps:
         return 0.0
     return max(0.0, w_along + math.sqrt(airspeed_mps**2 - w_cross**2))
@@ -36,19 +42,30 @@ def wind_to_en(speed_mps: float, from_deg: float) -> tuple[float, float]:
     return speed_mps * math.sin(to), speed_mps * math.cos(to)
 
 
-def leg_time_s(a_en, b_en, airspeed_mps: float, wind_en: tuple[float, float]) -> float:
-    """Time (s) to fly the straight ground leg a -> b; inf if the wind forbids it."""
+def leg(a_en, b_en, airspeed_mps: float, wind_en, min_groundspeed_mps: float = MIN_GROUNDSPEED_MPS,
+        max_airspeed_mps: float = MAX_AIRSPEED_MPS) -> tuple[float, float]:
+    """(time s, airspeed flown m/s) of the straight ground leg a -> b; (inf, nan) if unflyable."""
     de, dn = b_en[0] - a_en[0], b_en[1] - a_en[1]
     dist = math.hypot(de, dn)
     if dist == 0.0:
-        return 0.0
-    gs = groundspeed_along(math.atan2(de, dn), airspeed_mps, wind_en)
-    return dist / gs if gs >= MIN_GROUNDSPEED_MPS else math.inf
+        return 0.0, airspeed_mps
+    track = math.atan2(de, dn)
+    gs = groundspeed_along(track, airspeed_mps, wind_en)
+    if gs >= min_groundspeed_mps:
+        return dist / gs, airspeed_mps
+    w_along, w_cross = wind_components(track, wind_en)
+    needed = math.hypot(min_groundspeed_mps - w_along, w_cross)  # gs(needed) = min_groundspeed
+    if needed > max_airspeed_mps:
+        return math.inf, math.nan
+    return dist / min_groundspeed_mps, needed
 
 
-def energy_home_wh(position_en, home_en, airspeed_mps: float, wind_en, power_w: float) -> float:
-    """Energy (Wh) to fly straight home from `position_en` in this wind at `power_w`."""
-    return power_w * leg_time_s(position_en, home_en, airspeed_mps, wind_en) / 3600.0
+def leg_energy_wh(a_en, b_en, airspeed_mps: float, wind_en, power_w: float, **limits) -> float:
+    """Energy (Wh) of the leg at `power_w` (drawn at `airspeed_mps`), scaled for any speed-up."""
+    t, flown = leg(a_en, b_en, airspeed_mps, wind_en, **limits)
+    if not math.isfinite(t):
+        return math.inf
+    return power_w * (flown / airspeed_mps) ** 3 * t / 3600.0
 
 
 @dataclass
@@ -69,5 +86,9 @@ class ReserveRule:
 
     def must_return(self, remaining_wh: float, position_en, home_en, airspeed_mps: float,
                     wind_en, power_w: float) -> bool:
-        home = energy_home_wh(position_en, home_en, airspeed_mps, wind_en, power_w)
+        home = leg_energy_wh(position_en, home_en, airspeed_mps, wind_en, power_w)
+        if not math.isfinite(home):
+            # No way home in this wind at any airspeed: turning now cannot help; keep the
+            # pack for when the wind drops, and let the reserve alone decide.
+            home = 0.0
         return remaining_wh <= self.reserve_wh + home + power_w * self.margin_s / 3600.0

@@ -30,7 +30,7 @@ import numpy as np
 
 from cosim.geo import GeoOrigin
 from cosim.onboard import telemetry as tm
-from cosim.onboard.energy import ReserveRule
+from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.onboard.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
@@ -44,8 +44,10 @@ LINK_TIMEOUT_S = 5.0
 HOME_REACHED_MARGIN_M = 40.0
 # Give up waiting for the aircraft to come home after this long (s of vehicle time).
 RETURN_TIMEOUT_S = 600.0
-# Smoothing time constant of the electrical power estimate (s).
+# Smoothing time constants of the electrical power and of the wind estimate (s): the
+# reserve rule wants the mean, not one gust.
 POWER_TAU_S = 30.0
+WIND_TAU_S = 60.0
 
 
 class FrameSource(Protocol):
@@ -112,6 +114,7 @@ class Mission:
         self._position: tuple[float, float, float] | None = None
         self._t_s = 0.0
         self._wind_en = (0.0, 0.0)
+        self._t_wind_s: float | None = None
         self._airspeed_mps = config.airspeed_mps
         self._power_w: float | None = None
         self._t_power_s: float | None = None
@@ -155,8 +158,7 @@ class Mission:
         elif isinstance(ev, tm.Battery):
             self._on_battery(ev)
         elif isinstance(ev, tm.Wind):
-            to = math.radians(ev.from_deg + 180.0)
-            self._wind_en = (ev.speed_mps * math.sin(to), ev.speed_mps * math.cos(to))
+            self._on_wind(ev)
         elif isinstance(ev, tm.VfrHud):
             self._airspeed_mps = ev.airspeed_mps
         elif isinstance(ev, tm.MissionProgress):
@@ -181,6 +183,15 @@ class Mission:
                                  f"{e:.2f}", f"{n:.2f}", f"{up:.2f}", f"{gs:.2f}", f"{self._airspeed_mps:.2f}",
                                  self.link.mode or "", "" if self._battery_pct is None else f"{self._battery_pct:.0f}",
                                  f"{self._energy_used_wh:.4f}", self.phase))
+
+    def _on_wind(self, ev: tm.Wind) -> None:
+        w = wind_to_en(ev.speed_mps, ev.from_deg)
+        if self._t_wind_s is None:
+            self._wind_en = w
+        else:
+            a = min(1.0, max(0.0, ev.t_s - self._t_wind_s) / WIND_TAU_S)
+            self._wind_en = tuple(old + a * (new - old) for old, new in zip(self._wind_en, w))
+        self._t_wind_s = ev.t_s
 
     def _on_battery(self, ev: tm.Battery) -> None:
         if ev.voltage_v is not None and ev.current_a is not None and ev.source == "SYS_STATUS":
