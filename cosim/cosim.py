@@ -54,7 +54,9 @@ def planner_params(scenario: Scenario) -> PlannerParams:
     p = scenario.planner
     kwargs = dict(n_init=p.n_init, n_candidates=p.n_candidates, delta_m=p.delta_m, k_stable=p.k_stable,
                   loiter_radius_m=scenario.flight.loiter_radius_m, budget_s=scenario.budget.search_s,
-                  multi=p.multi, fit_hyperparams=p.fit_hyperparams)
+                  multi=p.multi, fit_hyperparams=p.fit_hyperparams,
+                  min_measurements_to_stop=p.min_measurements_to_stop, silence_dbm=p.silence_dbm,
+                  silence_s=p.silence_s)
     if p.lengthscale is not None:
         kwargs.update(lengthscale=p.lengthscale, lengthscale_scaled=True, sigma_noise=p.sigma_noise,
                       sigma_f=p.sigma_f)

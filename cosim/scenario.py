@@ -102,7 +102,10 @@ class PlannerSpec:
     sigma_f: float | None = 3.32
     fit_hyperparams: bool = False
     delta_m: float = 25.0
-    k_stable: int = 4
+    k_stable: int = 10
+    min_measurements_to_stop: int = 40
+    silence_dbm: float | None = -90.0  # silence as a censored reading (planner.py); null = the paper's
+    silence_s: float = 20.0
     multi: str = "single"
 
 
@@ -285,6 +288,11 @@ def _planner(doc: Doc) -> PlannerSpec:
         lengthscale=ls, sigma_noise=sn, sigma_f=sf, fit_hyperparams=fit,
         delta_m=sec.number("delta_m", d.delta_m, lo=1, hi=1000),
         k_stable=sec.number("k_stable", d.k_stable, lo=2, hi=50, integer=True),
+        min_measurements_to_stop=sec.number("min_measurements_to_stop", d.min_measurements_to_stop, lo=1, hi=10000,
+                                            integer=True),
+        silence_dbm=None if sec.raw("silence_dbm", d.silence_dbm) is None else sec.number(
+            "silence_dbm", d.silence_dbm, lo=-130, hi=0),
+        silence_s=sec.number("silence_s", d.silence_s, lo=1, hi=3600),
         multi=sec.choice("multi", MULTI, d.multi),
     )
     sec.done()

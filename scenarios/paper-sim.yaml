@@ -33,7 +33,10 @@ planner:
   n_candidates: 350
   hyperparams: {lengthscale: 0.2, sigma_noise: 4.47, sigma_f: 3.32}
   delta_m: 25
-  k_stable: 4
+  k_stable: 10
+  min_measurements_to_stop: 40
+  silence_dbm: -90          # silence as a censored reading at the sniffer's sensitivity; null = the paper
+  silence_s: 20
   multi: single
 battery: {capacity_wh: 24, reserve_pct: 20}
 budget: {search_s: 900}

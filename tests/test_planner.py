@@ -295,3 +295,37 @@ def test_unreachable_loiter_point_does_not_stall_the_search():
     assert planner.decide(123.0) is None  # counted as reached (2 + 120 s), but no frame since
     planner.on_measurement(130.0, "aa", -71.0, 130.0, 100.0)
     assert planner.decide(131.0).kind == "circle"
+
+
+def _silent_then_one_frame(params):
+    """The drone flies east along north = 100 m for 160 s; one frame at t = 100 s at (500, 100)."""
+    planner = Planner(Area(1000.0, 1000.0), params, np.random.default_rng(0))
+    for t in np.arange(0.0, 160.5, 0.5):
+        e = 5.0 * t
+        planner.on_position(float(t), e, 100.0)
+        if t == 100.0:
+            planner.on_measurement(100.0, "aa", -70.0, e, 100.0)
+    return planner
+
+
+def test_silence_becomes_censored_readings_at_the_floor():
+    planner = _silent_then_one_frame(PlannerParams(silence_dbm=-90.0, silence_s=20.0))
+    # before the first frame: t = 0, 20, ..., 80 (<= 100 - 20); after it: 120, 140, 160
+    assert planner.n_pseudo("aa") == 8 and planner.n_measurements("aa") == 1
+    gp = planner._devices["aa"].gp
+    assert np.sum(gp.y == -90.0) == 8 and np.allclose(sorted(gp.x[gp.y == -90.0, 0]), [0, 100, 200, 300, 400, 600, 700, 800])
+    mean, _ = planner.posterior_maps("aa", np.array([[100.0, 100.0], [500.0, 100.0], [500.0, 900.0]]))
+    # flown and silent looks weak; the frame's place strong; unflown ground in between
+    assert mean[0] < mean[2] < mean[1]
+
+
+def test_paper_mode_ignores_silence():
+    planner = _silent_then_one_frame(PlannerParams(silence_dbm=None))
+    assert planner.n_pseudo("aa") == 0 and planner.n_measurements("aa") == 1
+
+
+def test_bad_silence_params_are_user_errors():
+    with pytest.raises(UserError, match="planner.silence_dbm"):
+        PlannerParams(silence_dbm=float("nan"))
+    with pytest.raises(UserError, match="planner.silence_s"):
+        PlannerParams(silence_s=0.0)

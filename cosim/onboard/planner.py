@@ -33,6 +33,15 @@ Additions beyond the paper, each named by a parameter:
   argmax beyond the ~50 m spacing of 350 random points (set 0 for the paper's).
 - min_measurements_to_stop: a device is not declared located on fewer points.
 - ei_xi_db: EI's exploration margin xi (Brochu et al. 2010); 0 = the paper.
+- silence_dbm, silence_s (None = the paper: silence is ignored): the paper notes the
+  data are missing not at random - frames go missing far from the phone. Silence is
+  data the GP can take as a censored reading: for every silence_s the drone flies
+  without a frame from a device, it adds one pseudo-measurement of silence_dbm (the
+  receiver's sensitivity) at the drone's position to that device's GP. Places flown
+  and found silent then look weak, not "average", so EI stops sending the drone back
+  to them and the argmax of the mean stays where frames were heard. Unflown ground
+  keeps the prior. Pseudo-measurements count as data for the GP and the stop rule's
+  "new data", not for min_measurements_to_stop or n_measurements().
 - exploit_radius_m: the stop rule also asks that EI exploit the estimate. Without
   it a device heard only from afar keeps its estimate pinned at the best point
   flown (estimates "stable" 300 m off) while the drone serves other devices.
@@ -79,9 +88,9 @@ class PlannerParams:
     sigma_noise: float = 4.47
     sigma_f: float = 3.32
     prior_mean_dbm: float | None = None
-    delta_m: float = 20.0
-    k_stable: int = 6
-    min_measurements_to_stop: int = 10
+    delta_m: float = 25.0
+    k_stable: int = 10
+    min_measurements_to_stop: int = 40
     loiter_radius_m: float = 60.0
     reach_margin_m: float = 20.0
     waypoint_accept_m: float = 80.0
@@ -98,13 +107,16 @@ class PlannerParams:
     max_transit_s: float = 300.0
     ei_xi_db: float = 0.0
     outside_margin_m: float = 200.0
+    silence_dbm: float | None = -90.0
+    silence_s: float = 20.0
 
     def __post_init__(self):
         def bad(key, why):
             raise UserError(f"planner.{key} {why}, got {getattr(self, key)!r}")
 
         for key in ("lengthscale", "sigma_noise", "sigma_f", "delta_m", "loiter_radius_m", "budget_s",
-                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s", "exploit_radius_m", "max_transit_s"):
+                    "waypoint_accept_m", "local_radius_m", "wait_timeout_s", "exploit_radius_m", "max_transit_s",
+                    "silence_s"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
@@ -119,6 +131,9 @@ class PlannerParams:
                 bad(key, f"must be an integer >= {lo}")
         if self.multi not in ("single", "sequential", "max"):
             bad("multi", "must be one of 'single', 'sequential', 'max'")
+        if self.silence_dbm is not None and (isinstance(self.silence_dbm, bool) or not isinstance(
+                self.silence_dbm, (int, float)) or not np.isfinite(self.silence_dbm)):
+            bad("silence_dbm", "must be a finite dBm level or null")
         if self.prior_mean_dbm is not None and not np.isfinite(self.prior_mean_dbm):
             bad("prior_mean_dbm", "must be a finite dBm level or null")
         if self.macs is not None:
@@ -162,6 +177,8 @@ class _Device:
     n_at_last_fit: int = 0
     located: bool = False
     last_meas_t_s: float = -np.inf
+    quiet_since_t_s: float = -np.inf  # last real frame or pseudo-measurement (silence_s)
+    n_real: int = 0  # frames heard (gp.n also counts pseudo-measurements)
     t_s: list[float] = field(default_factory=list)  # measurement times, to re-place frames
 
 
@@ -201,6 +218,8 @@ class Planner:
         self._fresh: set[str] = set()  # MACs heard since the current point was reached
         self._target: str | None = None  # "single"/"sequential"
         self._done: Decision | None = None
+        self._silent_log: list[tuple[float, float, float]] = []  # (t_s, e, n) every silence_s before any frame
+        self._t_silent_log = -np.inf
 
     # ------------------------------------------------------------ inputs
     def _reject(self, reason: str) -> None:
@@ -243,6 +262,8 @@ class Planner:
                 self._wp_index += 1
                 if self._wp_index == len(self._waypoints):
                     self._phase = "search"
+        if self.params.silence_dbm is not None and self._phase != "done":
+            self._record_silence(t_s)
         if self._center is not None and self._t_reached is None:
             d = np.hypot(east_m - self._center[0], north_m - self._center[1])
             if d <= self.params.loiter_radius_m + self.params.reach_margin_m:
@@ -274,11 +295,35 @@ class Planner:
         dev = self._devices.get(mac)
         if dev is None:
             dev = self._devices[mac] = _Device(self._model_factory(self.hyper, self.params.prior_mean_dbm))
+            if self.params.silence_dbm is not None:
+                # All the time flown before this device's first frame was silent for it.
+                for ts, e, n in self._silent_log:
+                    if ts <= t_s - self.params.silence_s:
+                        self._add_pseudo(dev, ts, e, n)
         dev.gp.add((east_m, north_m), rssi_dbm)
         dev.t_s.append(t_s)
         dev.last_meas_t_s = t_s
+        dev.quiet_since_t_s = t_s
+        dev.n_real += 1
         if self._t_reached is not None and t_s >= self._t_reached:
             self._fresh.add(mac)
+
+    def _add_pseudo(self, dev: _Device, t_s: float, east_m: float, north_m: float) -> None:
+        """One censored reading: silence_dbm at (east_m, north_m), heard nothing for silence_s."""
+        dev.gp.add((east_m, north_m), float(self.params.silence_dbm))
+        dev.t_s.append(t_s)
+        dev.quiet_since_t_s = t_s
+
+    def _record_silence(self, t_s: float) -> None:
+        """Silence as data (see silence_dbm): a pseudo-measurement every silence_s without a frame."""
+        e, n = self._pos
+        step = self.params.silence_s
+        if t_s - self._t_silent_log >= step and (not self._silent_log or t_s > self._silent_log[-1][0]):
+            self._silent_log.append((t_s, e, n))
+            self._t_silent_log = t_s
+        for dev in self._devices.values():
+            if not dev.located and t_s - dev.quiet_since_t_s >= step:
+                self._add_pseudo(dev, t_s, e, n)
 
     # ------------------------------------------------------------ decisions
     def _open(self) -> list[str]:
@@ -287,7 +332,7 @@ class Planner:
         if self.params.macs is not None:
             order = {m: i for i, m in enumerate(self.params.macs)}
             return sorted(macs, key=lambda m: order[m])
-        return sorted(macs, key=lambda m: -self._devices[m].gp.n)
+        return sorted(macs, key=lambda m: -self._devices[m].n_real)
 
     def _active(self) -> list[str]:
         """The devices the next decision serves."""
@@ -382,9 +427,9 @@ class Planner:
         if dev.gp.n > dev.n_at_last_estimate:  # only estimates from new data count towards the stop rule
             dev.history.append((float(e), float(n)))
             dev.n_at_last_estimate = dev.gp.n
-            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, False, float(peak))
+            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.n_real, False, float(peak))
         elif mac not in self.estimates:
-            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.gp.n, False, float(peak))
+            self.estimates[mac] = Estimate(float(t_s), float(e), float(n), dev.n_real, False, float(peak))
 
     def _exploits(self, mac: str, choice: np.ndarray) -> bool:
         est = self.estimates[mac]
@@ -407,7 +452,7 @@ class Planner:
         if dev.streak_n != dev.gp.n:  # one entry per decision with new data
             dev.streak.append((est.east_m, est.north_m))
             dev.streak_n = dev.gp.n
-        if dev.gp.n < p.min_measurements_to_stop or not is_stable(np.array(dev.streak), p.k_stable, p.delta_m):
+        if dev.n_real < p.min_measurements_to_stop or not is_stable(np.array(dev.streak), p.k_stable, p.delta_m):
             return False
         dev.located = True
         self.estimates[mac] = Estimate(est.t_s, est.east_m, est.north_m, est.n_measurements, True, est.peak_rssi_dbm)
@@ -503,4 +548,9 @@ class Planner:
         return list(self._devices)
 
     def n_measurements(self, mac: str) -> int:
-        return self._devices[mac].gp.n if mac in self._devices else 0
+        """Frames heard from `mac` in its GP (pseudo-measurements of silence not counted)."""
+        return self._devices[mac].n_real if mac in self._devices else 0
+
+    def n_pseudo(self, mac: str) -> int:
+        """Pseudo-measurements of silence in the GP of `mac` (silence_dbm)."""
+        return self._devices[mac].gp.n - self._devices[mac].n_real if mac in self._devices else 0
