@@ -79,6 +79,10 @@ class PlannerParams:
     lengthscale: the kernel l; in the paper's units (area's longer side = 1) when
     lengthscale_scaled, else metres. sigma_noise, sigma_f: dB. prior_mean_dbm:
     None = centre on the running mean of each device's data (gp.py).
+    Not the paper's (it gives no number or leaves it open): k_stable, delta_m,
+    min_measurements_to_stop and silence_dbm/silence_s were chosen on the closed-loop
+    co-simulation across shipped and unseen scenarios (docs/benchmarks.d/localisation.md);
+    silence_dbm=None is the paper's handling of silence (ignored).
     """
 
     n_init: int = 2

@@ -2,12 +2,15 @@
 same neighbourhood of radius delta ("Practical Issues").
 
 We read "the same neighbourhood" as: the last K estimates all lie within delta of
-their centroid. The paper gives no numbers. Defaults (PlannerParams) K = 6,
-delta = 20 m, chosen on the test world of tests/test_planner.py (1 km^2, 40
-seeds; see docs/benchmarks.d/locator.md): K=4/25 m stops at ~5.3 min with mean
-error 59 m and 5 runs over 100 m; K=6/20 m stops at ~7 min with mean 35 m, none
-over 80 m; K=8/20 m at ~9 min with 27 m. Estimates only count when new data
-arrived, and the planner also asks that EI exploit the estimate (planner.py).
+their centroid. The paper gives no numbers. Defaults (PlannerParams) K = 10,
+delta = 25 m, and at least 40 frames heard, chosen on the closed-loop
+co-simulation (paper-single and two unseen scenarios, 40 seeds each; the study
+is docs/benchmarks.d/localisation.md). Why K = 10: a decision is made at every
+frame, about 4 per 60 m loiter circle, so K = 4 stops after one circle on a
+false shadowing peak; estimates of a GP with l = 200 m move slowly, so
+"stable" needs a streak spanning several circles, not a tighter delta.
+Estimates only count when new data arrived, and the planner also asks that EI
+exploit the estimate (planner.py).
 """
 
 from __future__ import annotations
