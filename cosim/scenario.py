@@ -103,7 +103,7 @@ class PlannerSpec:
     fit_hyperparams: bool = False
     delta_m: float = 25.0
     k_stable: int = 10
-    min_measurements_to_stop: int = 40
+    min_measurements_to_stop: int = 60
     silence_dbm: float | None = -90.0  # silence as a censored reading (planner.py); null = the paper's
     silence_s: float = 20.0
     multi: str = "single"

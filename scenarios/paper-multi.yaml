@@ -44,7 +44,7 @@ planner:
   hyperparams: {lengthscale: 0.2, sigma_noise: 4.47, sigma_f: 3.32}
   delta_m: 25
   k_stable: 10
-  min_measurements_to_stop: 40
+  min_measurements_to_stop: 60
   silence_dbm: -90          # silence as a censored reading at the sniffer's sensitivity; null = the paper
   silence_s: 20
   multi: max

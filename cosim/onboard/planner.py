@@ -94,7 +94,7 @@ class PlannerParams:
     prior_mean_dbm: float | None = None
     delta_m: float = 25.0
     k_stable: int = 10
-    min_measurements_to_stop: int = 40
+    min_measurements_to_stop: int = 60
     loiter_radius_m: float = 60.0
     reach_margin_m: float = 20.0
     waypoint_accept_m: float = 80.0

@@ -3,7 +3,7 @@ same neighbourhood of radius delta ("Practical Issues").
 
 We read "the same neighbourhood" as: the last K estimates all lie within delta of
 their centroid. The paper gives no numbers. Defaults (PlannerParams) K = 10,
-delta = 25 m, and at least 40 frames heard, chosen on the closed-loop
+delta = 25 m, and at least 60 frames heard, chosen on the closed-loop
 co-simulation (paper-single and two unseen scenarios, 40 seeds each; the study
 is docs/benchmarks.d/localisation.md). Why K = 10: a decision is made at every
 frame, about 4 per 60 m loiter circle, so K = 4 stops after one circle on a
