@@ -313,7 +313,8 @@ def test_silence_becomes_censored_readings_at_the_floor():
     # before the first frame: t = 0, 20, ..., 80 (<= 100 - 20); after it: 120, 140, 160
     assert planner.n_pseudo("aa") == 8 and planner.n_measurements("aa") == 1
     gp = planner._devices["aa"].gp
-    assert np.sum(gp.y == -90.0) == 8 and np.allclose(sorted(gp.x[gp.y == -90.0, 0]), [0, 100, 200, 300, 400, 600, 700, 800])
+    assert np.sum(gp.y == -90.0) == 8
+    assert np.allclose(sorted(gp.x[gp.y == -90.0, 0]), [0, 100, 200, 300, 400, 600, 700, 800])
     mean, _ = planner.posterior_maps("aa", np.array([[100.0, 100.0], [500.0, 100.0], [500.0, 900.0]]))
     # flown and silent looks weak; the frame's place strong; unflown ground in between
     assert mean[0] < mean[2] < mean[1]

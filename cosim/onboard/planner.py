@@ -222,7 +222,8 @@ class Planner:
         self._fresh: set[str] = set()  # MACs heard since the current point was reached
         self._target: str | None = None  # "single"/"sequential"
         self._done: Decision | None = None
-        self._silent_log: list[tuple[float, float, float]] = []  # (t_s, e, n) every silence_s before any frame
+        # (t_s, e, n) every silence_s: silent ground for any device not heard yet
+        self._silent_log: list[tuple[float, float, float]] = []
         self._t_silent_log = -np.inf
 
     # ------------------------------------------------------------ inputs
