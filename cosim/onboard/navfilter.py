@@ -23,6 +23,7 @@ import bisect
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
+from filterpy import kalman
 from filterpy.kalman import KalmanFilter
 
 
@@ -95,8 +96,11 @@ class NavFilter:
                     self._fq_cache.clear()
                 fq = self._fq_cache[key] = (cv_transition(dt), self._q(dt))
             F, Q = fq
-            self.kf.predict(F=F, Q=Q)  # x = F x;  P = F P F^T + Q
-            self.kf.update(z)  # y = z - H x;  K = P H^T S^-1;  x = x + K y
+            # filterpy's functional predict/update: the same equations as KalmanFilter's
+            # methods without their per-call bookkeeping (a fix arrives 5 times a second).
+            x, P = kalman.predict(self.kf.x, self.kf.P, F, Q)  # x = F x;  P = F P F^T + Q
+            x, P = kalman.update(x, P, z, self.kf.R, self.kf.H)  # y = z - H x;  K = P H^T S^-1;  x = x + K y
+            self.kf.x, self.kf.P = x, P
         self._t.append(float(t_s))
         self._xs.append(self.kf.x.copy())
         self._ps.append(self.kf.P.copy())
