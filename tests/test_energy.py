@@ -37,7 +37,7 @@ def test_a_wind_beyond_the_maximum_airspeed_cannot_be_flown():
 
 
 def test_reserve_rule_turns_home_when_the_energy_left_reaches_home_plus_reserve():
-    rule = ReserveRule(capacity_wh=10.0, reserve_pct=20.0, margin_s=0.0)
+    rule = ReserveRule(capacity_wh=10.0, reserve_pct=20.0, margin_s=0.0, home_factor=1.0)
     calm = (0.0, 0.0)
     home_wh = 30.0 * (1580.0 / 15.8) / 3600.0  # 1580 m at 15.8 m/s and 30 W
     pos, home = (1580.0, 0.0), (0.0, 0.0)

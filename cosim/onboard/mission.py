@@ -23,6 +23,7 @@ against the cost of flying home into the reported wind plus the reserve.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -44,9 +45,11 @@ LINK_TIMEOUT_S = 5.0
 HOME_REACHED_MARGIN_M = 40.0
 # Give up waiting for the aircraft to come home after this long (s of vehicle time).
 RETURN_TIMEOUT_S = 600.0
-# Smoothing time constants of the electrical power and of the wind estimate (s): the
-# reserve rule wants the mean, not one gust.
-POWER_TAU_S = 30.0
+# The reserve rule wants means, not one gust: the electrical power is the slope of the
+# autopilot's energy counter (BATTERY_STATUS) over this window (a 1 Hz sample of V * I
+# misses the current's spikes and read 20 % low), the wind an average over WIND_TAU_S.
+POWER_WINDOW_S = 60.0
+POWER_TAU_S = 30.0  # smoothing of V * I when the autopilot reports no energy counter
 WIND_TAU_S = 60.0
 
 
@@ -117,6 +120,7 @@ class Mission:
         self._t_wind_s: float | None = None
         self._airspeed_mps = config.airspeed_mps
         self._power_w: float | None = None
+        self._energy_hist: deque[tuple[float, float]] = deque()  # (t_s, energy consumed J)
         self._t_power_s: float | None = None
         self._energy_used_wh = 0.0
         self._remaining_wh = config.capacity_wh
@@ -194,7 +198,16 @@ class Mission:
         self._t_wind_s = ev.t_s
 
     def _on_battery(self, ev: tm.Battery) -> None:
-        if ev.voltage_v is not None and ev.current_a is not None and ev.source == "SYS_STATUS":
+        if ev.energy_consumed_j is not None:
+            hist = self._energy_hist
+            hist.append((ev.t_s, ev.energy_consumed_j))
+            while len(hist) > 2 and hist[1][0] <= ev.t_s - POWER_WINDOW_S:
+                hist.popleft()
+            span_s = hist[-1][0] - hist[0][0]
+            if span_s >= POWER_WINDOW_S / 4:
+                self._power_w = (hist[-1][1] - hist[0][1]) / span_s
+        elif ev.voltage_v is not None and ev.current_a is not None and ev.source == "SYS_STATUS" \
+                and not self._energy_hist:
             p = ev.voltage_v * ev.current_a
             if self._power_w is None:
                 self._power_w = p
