@@ -46,10 +46,11 @@ def main(argv=None) -> int:
         t = np.asarray(b["t_s"]) / 60.0
         mean, std = np.asarray(b["mean_error_m"]), np.asarray(b["std_error_m"])
         color = plt.cm.tab10(i)
-        ax.plot(t, mean, color=color, label=f"cosim {b['scenario']}, {b['runs']} runs: mean")
+        name = Path(folder).name
+        ax.plot(t, mean, color=color, label=f"cosim {name}, {b['runs']} runs: mean")
         ax.fill_between(t, np.maximum(mean - std, 0), mean + std, color=color, alpha=0.15, label="+- std")
         ax.plot(t, b["median_error_m"], "--", color=color, lw=0.9, label="median")
-        summary[b["scenario"]] = {"mean_5min_m": b["mean_error_5min_m"], "median_5min_m": b["median_error_5min_m"],
+        summary[name] = {"mean_5min_m": b["mean_error_5min_m"], "median_5min_m": b["median_error_5min_m"],
                                   "mean_15min_m": b["mean_error_15min_m"]}
     for (t, e, label), marker in zip(PAPER_POINTS, ("o", "v")):
         ax.plot(t, e, marker, color="k", ms=8, label=label)
