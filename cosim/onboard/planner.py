@@ -81,7 +81,7 @@ class PlannerParams:
     None = centre on the running mean of each device's data (gp.py).
     Not the paper's (it gives no number or leaves it open): k_stable, delta_m,
     min_measurements_to_stop and silence_dbm/silence_s were chosen on the closed-loop
-    co-simulation across shipped and unseen scenarios (docs/benchmarks.d/localisation.md);
+    co-simulation across shipped and unseen scenarios (docs/benchmarks.md, the localisation study);
     silence_dbm=None is the paper's handling of silence (ignored).
     """
 

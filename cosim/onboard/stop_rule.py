@@ -5,7 +5,7 @@ We read "the same neighbourhood" as: the last K estimates all lie within delta o
 their centroid. The paper gives no numbers. Defaults (PlannerParams) K = 10,
 delta = 25 m, and at least 60 frames heard, chosen on the closed-loop
 co-simulation (paper-single and two unseen scenarios, 40 seeds each; the study
-is docs/benchmarks.d/localisation.md). Why K = 10: a decision is made at every
+is docs/benchmarks.md, the localisation study). Why K = 10: a decision is made at every
 frame, about 4 per 60 m loiter circle, so K = 4 stops after one circle on a
 false shadowing peak; estimates of a GP with l = 200 m move slowly, so
 "stable" needs a streak spanning several circles, not a tighter delta.

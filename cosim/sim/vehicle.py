@@ -10,7 +10,7 @@ flight, step for step.
 Speed: the autopilot needs 13 of the ~36 values an AirframeState carries, so
 once per tick `_NavReader` reads just those from the airframe's JSBSim
 property nodes (about 1.1 us against 4-6 us for building the full state;
-tools/bench_vehicle.py, docs/benchmarks.d/flight.md). It converts with the airframe's own constants and
+tools/bench_vehicle.py, docs/benchmarks.md). It converts with the airframe's own constants and
 ECEF->ENU map, and tests/test_vehicle.py checks it against `Airframe.state`
 field by field. The full state is built only when `state` is asked for.
 """
