@@ -39,7 +39,7 @@ planner:
   k_stable: 10
   min_measurements_to_stop: 60
   silence_dbm: -90          # silence as a censored reading at the sniffer's sensitivity; null = the paper
-  silence_s: 20
+  silence_s: 60             # an Android phone probes in bursts every 15-20 s: a window of three intervals, as 20 s is for the 6 s probers
   multi: single
 battery: {capacity_wh: 24, reserve_pct: 20}
 budget: {search_s: 900}
