@@ -227,6 +227,22 @@ _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(Ai
 _TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
 
 
+def ecef_to_en(origin: GeoOrigin) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+    """(x0, R) with east, north = R (ecef - x0): the origin's ECEF point (m) and the six
+    coefficients of the east and north rows, as plain floats for the per-step reads.
+
+    JSBSim reports ECEF (WGS-84, as geo.py); R is recovered through geo.py's public
+    conversions, column by column (the map is linear in the ECEF offset)."""
+    x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
+    cols = []
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = 1000.0
+        cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
+    r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
+    return tuple(float(v) for v in x0), tuple(float(v) for v in r_enu[:2].ravel())
+
+
 class Airframe:
     """JSBSim eBee stepped at RATE_HZ; see module docstring and docs/interfaces.md."""
 
@@ -251,17 +267,7 @@ class Airframe:
         self._xml_key = str(xml.resolve())
         self._aircraft_dir = aircraft_dir.resolve()
         self._new_fdm()
-        # ENU from JSBSim's ECEF (WGS-84, as geo.py): e = R (x - x0). R is recovered
-        # through geo.py's public functions (the map is linear in the ECEF offset).
-        x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
-        cols = []
-        for k in range(3):
-            d = np.zeros(3)
-            d[k] = 1000.0
-            cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
-        r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
-        self._r_en = tuple(float(v) for v in r_enu[:2].ravel())  # east and north rows, plain floats
-        self._x0 = tuple(float(v) for v in x0)
+        self._x0, self._r_en = ecef_to_en(origin)
         self._ground_alt_m = float(origin.alt_m)
         self._supply_v = MOTOR_MAX_VOLTS
         self._controls: Controls | None = None

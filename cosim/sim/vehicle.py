@@ -21,12 +21,11 @@ import dataclasses
 import math
 from pathlib import Path
 
-import numpy as np
 
 from cosim.checks import finite
 from cosim.errors import UserError
-from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
-from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState
+from cosim.geo import GeoOrigin
+from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState, ecef_to_en
 from cosim.sim.autopilot import Autopilot, AutopilotParams, Mode
 from cosim.sim.battery import Battery
 
@@ -60,16 +59,7 @@ class _NavReader:
         if missing:
             raise UserError(f"aircraft {airframe.model!r}: JSBSim has no property {', '.join(missing)}")
         self._getters = tuple(node.get_double_value for node in nodes)
-        # ENU = R (ecef - x0); R recovered column by column through geo.py (it is linear).
-        x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
-        cols = []
-        for k in range(3):
-            d = np.zeros(3)
-            d[k] = 1000.0
-            cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
-        r = np.array(cols).T
-        self._r = tuple(float(v) for v in r[:2].ravel())       # east and north rows
-        self._x0 = tuple(float(v) for v in x0)
+        self._x0, self._r = ecef_to_en(origin)  # the airframe's own ENU conversion
         self._ground_alt_m = origin.alt_m
 
     def read(self, supply_v: float) -> tuple:
