@@ -323,6 +323,7 @@ def test_cosim_hil_bad_mapping_is_a_user_error(tmp_path):
     bad.write_text("input: pwm\noutputs: [1, 2]\n")
     assert cosim_main(["hil", "ardupilot", SCENARIO, "--mapping", str(bad), "--out", str(tmp_path / "r")]) == 2
     assert cosim_main(["hil", "px4", SCENARIO, "--rate", "5", "--out", str(tmp_path / "r")]) == 2
+    assert cosim_main(["hil", "ardupilot", SCENARIO, "--busy-poll-us", "-1", "--out", str(tmp_path / "r")]) == 2
 
 
 def test_parameter_file_matches_the_mapping():

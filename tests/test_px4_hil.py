@@ -430,3 +430,31 @@ def test_px4_restart_resets_the_world_and_lockstep_resumes():
     t2 = np.array([s.time_usec for s in second.sensors])
     assert np.all(np.diff(t2) == 4000)
     assert world.state.east_m == pytest.approx(world.start.east_m + 15.8 * world.t_s, rel=0.1)
+
+
+@pytest.mark.parametrize("busy_poll_s", [0.0, 0.002])
+def test_wait_readable_polls_then_sleeps(busy_poll_s):
+    """With or without the busy-poll phase: data already there -> True at once; data
+    arriving during the poll or the sleep after it -> True; nothing -> False after the
+    whole timeout, not after the poll alone."""
+    import time
+
+    from cosim.bridges.links import wait_readable
+
+    a, b = socket.socketpair()
+    try:
+        t0 = time.monotonic()
+        assert not wait_readable(a, 0.05, busy_poll_s)
+        assert time.monotonic() - t0 >= 0.045
+        b.send(b"x")
+        assert wait_readable(a, 1.0, busy_poll_s)
+        a.recv(1)
+        for delay in (0.001, 0.02):  # inside the poll phase, then after it
+            timer = threading.Timer(delay, b.send, args=(b"y",))
+            timer.start()
+            assert wait_readable(a, 2.0, busy_poll_s)
+            a.recv(1)
+            timer.join()
+    finally:
+        a.close()
+        b.close()

@@ -13,7 +13,10 @@ wait for the autopilot is excluded). `inproc` drives the bridge's frame handler 
 `socket` runs the real UDP / TCP path on 127.0.0.1 with the autopilot's side played by a
 peer in its own process (socket send included in overhead; the wait for the peer is not);
 cpu_us_total is this process's CPU time per frame over the run (world + overhead, user +
-kernel), which other load on a shared machine cannot inflate.
+kernel), which other load on a shared machine cannot inflate; it includes the busy
+poll. The socket paths run with the bridges' default busy poll (DEFAULT_BUSY_POLL_US:
+the bridge polls for the answer that long before it sleeps) and again with polling off
+(`*_no_poll`), so the trade is visible.
 Goal: overhead <= 100 us per frame.
 """
 
@@ -37,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pymavlink.dialects.v20 import common  # noqa: E402
 
 from cosim.bridges.ardupilot_json import ArduPilotJsonBridge, encode_servo_packet  # noqa: E402
-from cosim.bridges.links import TcpServerLink  # noqa: E402
+from cosim.bridges.links import DEFAULT_BUSY_POLL_US, TcpServerLink  # noqa: E402
 from cosim.bridges.mapping import default_mapping  # noqa: E402
 from cosim.bridges.px4_hil import Px4HilBridge  # noqa: E402
 from cosim.bridges.sensors import SensorConfig, SensorSuite  # noqa: E402
@@ -82,9 +85,9 @@ def _udp_peer(port: int, frames: int) -> None:
     peer.close()
 
 
-def bench_ardupilot_udp(frames: int) -> dict:
+def bench_ardupilot_udp(frames: int, busy_poll_us: float = DEFAULT_BUSY_POLL_US) -> dict:
     world = _world()
-    b = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0)
+    b = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0, busy_poll_us=busy_poll_us)
     proc = multiprocessing.get_context("spawn").Process(target=_udp_peer, args=(b.port, frames))
     proc.start()
     cpu0 = time.process_time()
@@ -158,10 +161,10 @@ def _tcp_peer(port: int, frames: int) -> None:
         s.close()
 
 
-def bench_px4_tcp(frames: int) -> dict:
+def bench_px4_tcp(frames: int, busy_poll_us: float = DEFAULT_BUSY_POLL_US) -> dict:
     scenario = load_scenario(SCENARIO)
     world = world_from_scenario(scenario, airborne=True)
-    link = TcpServerLink("127.0.0.1", 0)
+    link = TcpServerLink("127.0.0.1", 0, busy_poll_us=busy_poll_us)
     b = _px4_bridge(link, world, scenario)
     proc = multiprocessing.get_context("spawn").Process(target=_tcp_peer, args=(link.port, frames))
     proc.start()
@@ -176,8 +179,8 @@ def bench_px4_tcp(frames: int) -> dict:
     return out
 
 
-def _best(fn, args) -> dict:
-    runs = [fn(args.frames) for _ in range(args.repeats)]
+def _best(fn, args, **kw) -> dict:
+    runs = [fn(args.frames, **kw) for _ in range(args.repeats)]
     best = min(runs, key=lambda r: r["total_us"])
     best["median_overhead_us"] = float(np.median([r["overhead_us"] for r in runs]))
     return best
@@ -193,8 +196,11 @@ def main() -> None:
         "machine": {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
                     "loadavg_1min_at_start": round(load0, 2)},
         "rate_hz": RATE, "frames": args.frames, "repeats": args.repeats,
-        "ardupilot_json": {"inproc": _best(bench_ardupilot_inproc, args), "udp": _best(bench_ardupilot_udp, args)},
-        "px4_hil": {"inproc": _best(bench_px4_inproc, args), "tcp": _best(bench_px4_tcp, args)},
+        "busy_poll_us": DEFAULT_BUSY_POLL_US,
+        "ardupilot_json": {"inproc": _best(bench_ardupilot_inproc, args), "udp": _best(bench_ardupilot_udp, args),
+                           "udp_no_poll": _best(bench_ardupilot_udp, args, busy_poll_us=0)},
+        "px4_hil": {"inproc": _best(bench_px4_inproc, args), "tcp": _best(bench_px4_tcp, args),
+                    "tcp_no_poll": _best(bench_px4_tcp, args, busy_poll_us=0)},
         "goal_overhead_us": 100,
         "note": "best of `repeats` runs (the machine is shared: other load only ever adds time); "
                 "median_overhead_us is the median run",

@@ -35,6 +35,7 @@ import time
 from dataclasses import dataclass
 
 from cosim.bridges.errors import BridgeError
+from cosim.bridges.links import DEFAULT_BUSY_POLL_US, wait_readable
 from cosim.bridges.mapping import SAFE, ActuatorMapping
 
 log = logging.getLogger(__name__)
@@ -139,12 +140,13 @@ class ArduPilotJsonBridge:
     MAX_LOGGED_BAD = 20  # then only every 1000th, so a flood cannot drown the log
 
     def __init__(self, world, mapping: ActuatorMapping, host: str = "127.0.0.1", port: int = BASE_PORT,
-                 send_battery: bool = True):
+                 send_battery: bool = True, busy_poll_us: float = DEFAULT_BUSY_POLL_US):
         if mapping.input != "pwm":
             raise ValueError(f"ArduPilot sends PWM; mapping {mapping.source} has input {mapping.input!r}")
         self.world = world
         self.mapping = mapping
         self.send_battery = send_battery
+        self.busy_poll_s = max(float(busy_poll_us), 0.0) * 1e-6
         self.stats = JsonBridgeStats()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -224,20 +226,22 @@ class ArduPilotJsonBridge:
         idle_timeout_s (wall clock, I/O only): no datagram for that long -> BridgeError
         with a message saying what to check. on_frame(world) is called after each answer.
         """
-        self.sock.settimeout(idle_timeout_s)
+        self.sock.setblocking(False)
         while True:
             if duration_s is not None and self.world.t_s >= duration_s:
                 break
             if max_frames is not None and self.stats.frames >= max_frames:
                 break
-            try:
-                data, addr = self.sock.recvfrom(4096)
-            except socket.timeout:
+            if not wait_readable(self.sock, idle_timeout_s, self.busy_poll_s):
                 who = f"ArduPilot at {self.peer[0]}:{self.peer[1]}" if self.peer else "no ArduPilot SITL"
                 raise BridgeError(
                     f"{who}: no servo packet on UDP port {self.port} for {idle_timeout_s:g} s "
                     f"(after {self.stats.frames} frames); is SITL running with --model JSON:<this host> "
-                    f"and the right --instance?") from None
+                    f"and the right --instance?")
+            try:
+                data, addr = self.sock.recvfrom(4096)
+            except BlockingIOError:  # readable, then gone (a datagram failing its checksum)
+                continue
             out = self.handle(data)
             if out is None:
                 continue

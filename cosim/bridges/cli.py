@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.bridges.errors import BridgeError
+from cosim.bridges.links import DEFAULT_BUSY_POLL_US
 from cosim.bridges.mapping import default_mapping, load_mapping
 from cosim.errors import UserError
 
@@ -49,6 +50,9 @@ def add_arguments(parser) -> None:
         p.add_argument("--launch-alt", type=float, default=10.0, help="catapult release height, m (default 10)")
         p.add_argument("--timeout", type=float, default=10.0,
                        help="seconds of silence from the autopilot before giving up (default 10)")
+        p.add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_US, metavar="US",
+                       help=f"poll for the autopilot's answer this long before sleeping (default {DEFAULT_BUSY_POLL_US}); "
+                            "keeps lock-step fast at the cost of a busy core, 0 when cores are scarce")
         if fw == "px4":
             p.add_argument("--serial", metavar="DEVICE[:BAUD]", help="HITL: the board's USB serial port (SYS_HITL=1)")
             p.add_argument("--rate", type=int, default=250, help="HIL_SENSOR rate, Hz of simulated time (default 250)")
@@ -67,6 +71,8 @@ def _validate(args) -> None:
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v > 0):
             raise UserError(f"--{name.replace('_', '-')} {v}: must be a positive number")
+    if not (math.isfinite(args.busy_poll_us) and 0 <= args.busy_poll_us <= 1e6):
+        raise UserError(f"--busy-poll-us {args.busy_poll_us}: must be 0..1000000 microseconds")
     if args.firmware == "px4" and not 20 <= args.rate <= 1000:
         raise UserError(f"--rate {args.rate}: must be 20..1000 Hz")
 
@@ -120,7 +126,7 @@ def build_bridge(args, scenario, world):
         if mapping.input != "pwm":
             raise UserError(f"--mapping {mapping.source}: ArduPilot sends PWM, so input must be 'pwm'")
         port = args.port if args.port is not None else BASE_PORT + PORT_STEP * args.instance
-        return ArduPilotJsonBridge(world, mapping, host=args.host, port=port)
+        return ArduPilotJsonBridge(world, mapping, host=args.host, port=port, busy_poll_us=args.busy_poll_us)
     from cosim.bridges.links import PX4_BASE_PORT, SerialLink, TcpServerLink
     from cosim.bridges.px4_hil import Px4HilBridge
     from cosim.bridges.sensors import SensorConfig, SensorSuite
@@ -131,7 +137,7 @@ def build_bridge(args, scenario, world):
         link, lockstep = SerialLink(args.serial), False  # BridgeError -> UserError in main()
     else:
         port = args.port if args.port is not None else PX4_BASE_PORT + args.instance
-        link, lockstep = TcpServerLink(args.host, port), True
+        link, lockstep = TcpServerLink(args.host, port, busy_poll_us=args.busy_poll_us), True
     # The sensor suite draws from its own stream of the scenario seed, so adding HIL
     # never shifts the phones or the channel.
     from cosim.world import seed_streams

@@ -9,18 +9,48 @@ they only decide when to give up on a silent peer.
 
 from __future__ import annotations
 
+import os
 import select
 import socket
+import time
 
 from cosim.bridges.errors import BridgeError, PeerClosed
 
 PX4_BASE_PORT = 4560
+DEFAULT_BUSY_POLL_US = 1000
+
+
+def wait_readable(fileobj, timeout_s: float, busy_poll_s: float = 0.0) -> bool:
+    """True once fileobj has data to read, False after timeout_s (wall clock).
+
+    The first busy_poll_s of the wait polls (yielding the core to anything runnable)
+    instead of sleeping. In lock-step the answer usually comes within a fraction of a
+    millisecond, and a process that sleeps for it pays on waking: a scheduler wake-up
+    and, on a virtual machine, a halted vCPU whose caches come back cold, which more
+    than doubled our per-frame work (docs/benchmarks.md, issue 6). The price is that
+    our core stays busy while the peer computes; 0 turns polling off.
+    """
+    timeout_s = max(timeout_s, 0.0)
+    if busy_poll_s > 0.0:
+        start = time.perf_counter()
+        end = start + min(busy_poll_s, timeout_s)
+        while True:
+            if select.select([fileobj], [], [], 0.0)[0]:
+                return True
+            now = time.perf_counter()
+            if now >= end:
+                break
+            os.sched_yield()
+        timeout_s = max(timeout_s - (now - start), 0.0)
+    return bool(select.select([fileobj], [], [], timeout_s)[0])
 
 
 class TcpServerLink:
     """Listen on host:port (0 = ephemeral), accept one peer, exchange bytes with it."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = PX4_BASE_PORT):
+    def __init__(self, host: str = "127.0.0.1", port: int = PX4_BASE_PORT,
+                 busy_poll_us: float = DEFAULT_BUSY_POLL_US):
+        self.busy_poll_s = max(float(busy_poll_us), 0.0) * 1e-6
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -57,8 +87,7 @@ class TcpServerLink:
 
     def recv(self, timeout_s: float) -> bytes:
         """Bytes available within timeout_s (b'' if none). Raises BridgeError when the peer closed."""
-        r, _, _ = select.select([self.conn], [], [], max(timeout_s, 0.0))
-        if not r:
+        if not wait_readable(self.conn, timeout_s, self.busy_poll_s):
             return b""
         try:
             data = self.conn.recv(65536)
