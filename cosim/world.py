@@ -111,8 +111,8 @@ class World:
         self.record_position()
 
     def record_position(self) -> None:
-        s = self.vehicle.state
-        self.track.add(s.t_s, s.east_m, s.north_m, s.up_m)
+        e, n, u = self.vehicle.position_enu()
+        self.track.add(self.vehicle.t_s, e, n, u)
 
     def device_positions_en(self, t_s: float = 0.0) -> list[tuple[float, float, float]]:
         out = []

@@ -126,6 +126,8 @@ class Mission:
         self._remaining_wh = config.capacity_wh
         self._battery_pct: float | None = None
         self._home_en = config.home_en
+        self._reserve_inputs: tuple | None = None  # what the reserve rule last saw
+        self._home_seen = None  # the link's home the last _home_en was converted from
         self._snap_next = 0
         self._last_est: dict[str, tuple] = {}
         self._t_return_s: float | None = None
@@ -176,9 +178,10 @@ class Mission:
         vn, ve, vd = ev.vel_ned_mps
         self.nav.add_fix(ev.t_s, (e, n, up), (ve, vn, -vd))
         self._position = (e, n, up)
-        if self.link.home is not None:
-            he, hn, _ = c.origin.to_enu(*self.link.home)
-            self._home_en = (he, hn)
+        home = self.link.home
+        if home is not None and home is not self._home_seen:
+            he, hn, _ = c.origin.to_enu(*home)
+            self._home_en, self._home_seen = (he, hn), home
         if self.phase in ("scan", "search", "return"):
             self.planner.on_position(ev.t_s, e, n)
         if self.logs is not None:
@@ -285,9 +288,15 @@ class Mission:
             self._end_search(decision.reason)
             return
         self._snapshot(t)
-        if self._position is not None and self._power_w is not None and self.reserve.must_return(
-                self._remaining_wh, self._position[:2], self._home_en, self.config.airspeed_mps, self._wind_en,
-                self._power_w):
+        if self._position is None or self._power_w is None:
+            return
+        # The rule is a pure function of these; telemetry changes them a few times a second.
+        inputs = (self._remaining_wh, self._position, self._home_en, self._wind_en, self._power_w)
+        if inputs == self._reserve_inputs:
+            return
+        self._reserve_inputs = inputs
+        if self.reserve.must_return(self._remaining_wh, self._position[:2], self._home_en, self.config.airspeed_mps,
+                                    self._wind_en, self._power_w):
             self._snapshot(t, final=True)
             self._end_search("battery_reserve")
 

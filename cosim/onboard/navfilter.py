@@ -20,6 +20,7 @@ Bad fixes (non-finite values, time not increasing) are rejected and counted in
 from __future__ import annotations
 
 import bisect
+import math
 
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
@@ -79,7 +80,7 @@ class NavFilter:
     def add_fix(self, t_s: float, enu, vel_enu) -> bool:
         """A GPS fix at t_s: enu (3,) m, vel_enu (3,) m/s. Returns False (and counts why) if rejected."""
         z = np.concatenate([np.asarray(enu, float).ravel(), np.asarray(vel_enu, float).ravel()])
-        if z.shape != (6,) or not np.all(np.isfinite(z)) or not np.isfinite(t_s):
+        if z.shape != (6,) or not all(map(math.isfinite, z.tolist())) or not math.isfinite(t_s):
             return self._reject("non_finite")
         if self._t and t_s <= self._t[-1]:
             return self._reject("time_not_increasing")

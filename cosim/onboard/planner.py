@@ -57,6 +57,7 @@ posterior mean at any device's observed points.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Literal
 
@@ -250,7 +251,7 @@ class Planner:
 
     def on_position(self, t_s: float, east_m: float, north_m: float) -> None:
         """The vehicle's filtered position at t_s (s), ENU m. Frequent."""
-        if not (np.isfinite(t_s) and np.isfinite(east_m) and np.isfinite(north_m)):
+        if not (math.isfinite(t_s) and math.isfinite(east_m) and math.isfinite(north_m)):
             return self._reject("position_non_finite")
         if t_s < self._t_pos:
             return self._reject("position_time_backwards")
@@ -259,18 +260,18 @@ class Planner:
         self._start_clock(t_s)
         self._t_pos = t_s
         self._pos = (float(east_m), float(north_m))
-        if not self._track or np.hypot(east_m - self._track[-1][0], north_m - self._track[-1][1]) >= 25.0:
+        if not self._track or math.hypot(east_m - self._track[-1][0], north_m - self._track[-1][1]) >= 25.0:
             self._track.append(self._pos)
         if self._phase == "scan" and self._wp_index < len(self._waypoints):
             wp = self._waypoints[self._wp_index]
-            if np.hypot(east_m - wp[0], north_m - wp[1]) <= self.params.waypoint_accept_m:
+            if math.hypot(east_m - wp[0], north_m - wp[1]) <= self.params.waypoint_accept_m:
                 self._wp_index += 1
                 if self._wp_index == len(self._waypoints):
                     self._phase = "search"
         if self.params.silence_dbm is not None and self._phase != "done":
             self._record_silence(t_s)
         if self._center is not None and self._t_reached is None:
-            d = np.hypot(east_m - self._center[0], north_m - self._center[1])
+            d = math.hypot(east_m - self._center[0], north_m - self._center[1])
             if d <= self.params.loiter_radius_m + self.params.reach_margin_m:
                 self._t_reached = t_s
 
@@ -367,7 +368,7 @@ class Planner:
 
     def decide(self, t_s: float) -> Decision | None:
         """None = keep going; else a circle or done Decision (done repeats once reached)."""
-        if not np.isfinite(t_s):
+        if not math.isfinite(t_s):
             self._reject("decide_time_non_finite")
             return None
         if t_s < self._t_decide:

@@ -31,6 +31,7 @@ import math
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import NamedTuple
 
 import jsbsim
 import numpy as np
@@ -54,13 +55,15 @@ MAX_WIND_MPS = 25.0  # stress limit; the eBee's operational limit is 12 m/s
 MOTOR_MAX_VOLTS = 12.6  # <maxvolts> of aircraft/ebee/Engines/ebee_motor.xml (full 3S pack)
 
 
-@dataclass(frozen=True, slots=True)
-class Controls:
+class Controls(NamedTuple):
     """What the autopilot (or a HIL bridge) commands; normalised, dimensionless.
 
     roll: -1..1, + rolls right (right elevon trailing edge up, left down).
     pitch: -1..1, + pitches nose up (both elevons trailing edge up).
     throttle: 0..1, ESC duty (the motor sees duty * supply voltage).
+
+    A NamedTuple, not a frozen dataclass: the autopilot makes one 60 times a second,
+    and a frozen dataclass costs three times as much to build.
     """
 
     roll: float

@@ -136,6 +136,7 @@ class Vehicle:
         self._steps = 0
         self._state_steps = 0           # step count the cached state belongs to
         self._nav = _NavReader(self.airframe, origin)
+        self._nav_last, self._nav_steps = None, -1  # the autopilot's last read and its step count
         self._af_state = self.airframe.state
         self.controls = self.autopilot.update(self._af_state, self._dt_ap_s)
         self._supply_v = self.battery.voltage_v
@@ -166,6 +167,7 @@ class Vehicle:
     def _tick(self) -> None:
         """One autopilot tick: read, battery, supply voltage, autopilot (see _run_ticks)."""
         nav = self._nav.read(self._supply_v)
+        self._nav_last, self._nav_steps = nav, self._steps
         self.battery.step(nav[13], self._dt_ap_s)
         volts = self.battery.voltage_v
         if abs(volts - self._supply_v) > SUPPLY_DEADBAND_V:
@@ -195,6 +197,7 @@ class Vehicle:
         self._supply_v = supply
         self.controls = controls
         self._steps += ticks * AUTOPILOT_DIVIDER
+        self._nav_last, self._nav_steps = nav, self._steps
 
     def run_for(self, t_s: float) -> None:
         """Advance by t_s simulated seconds (rounded to whole airframe steps)."""
@@ -208,6 +211,15 @@ class Vehicle:
             self._af_state = self.airframe.state
             self._state_steps = self._steps
         return self._af_state
+
+    def position_enu(self) -> tuple[float, float, float]:
+        """(east, north, up) m now; the autopilot's read of this step when there is one,
+        which spares building the full state (the same conversions, the same numbers)."""
+        if self._nav_steps == self._steps:
+            nav = self._nav_last
+            return nav[0], nav[1], nav[2]
+        s = self.state
+        return s.east_m, s.north_m, s.up_m
 
     @property
     def t_s(self) -> float:
