@@ -94,6 +94,7 @@ class Autopilot:
     """
 
     RATE_HZ = 60
+    NAV_RATE_HZ = 10  # ArduPlane's navigate() / update_alt() rate
 
     def __init__(self, params: AutopilotParams, home_en: tuple[float, float], home_up_m: float,
                  mode: Mode = Mode.LOITER):
@@ -113,7 +114,11 @@ class Autopilot:
             raise UserError(f"autopilot start mode {mode!r} is not supported")
         self._airspeed_dem_mps = params.trim_airspeed_mps
         self._bank_dem_rad = 0.0
+        self._nav_divider = self.RATE_HZ // self.NAV_RATE_HZ
+        self._since_nav = self._nav_divider  # ticks since the last navigation update
+        self._nav_due = True  # navigate at the next tick (start, new mode)
         self._tecs = Tecs(TecsGains())
+        self._throttle_out = params.trim_throttle_pct / 100.0
         self._roll = RateLoop(RateLoopGains(1, 0, 0, 0, 0, 1), integ=params.rll_trim)
         self._pitch = RateLoop(RateLoopGains(1, 0, 0, 0, 0, 1), integ=params.ptch_trim)
         self._airspeed_mps = params.trim_airspeed_mps
@@ -141,6 +146,7 @@ class Autopilot:
         self._pitch.gains = RateLoopGains(p.ptch_tconst_s, p.ptch_rate_ff, p.ptch_rate_p, p.ptch_rate_i,
                                           p.ptch_rate_imax, math.radians(p.ptch_rate_max_dps))
         self._bank_limit_rad = math.radians(p.bank_limit_deg)
+        self._thr_slew_per_s = p.thr_slewrate_pct / 100.0
         self._airspeed_dem_mps = min(max(self._airspeed_dem_mps, p.airspeed_min_mps), p.airspeed_max_mps)
 
     # ------------------------------------------------------------------ commands
@@ -164,6 +170,7 @@ class Autopilot:
         if not new.enter(self._ctx):
             return False
         self._mode = new
+        self._nav_due = True  # a new mode navigates at once
         return True
 
     def guided(self, center_en, radius_m: float, clockwise: bool = True, up_m: float | None = None) -> None:
@@ -314,9 +321,15 @@ class Autopilot:
             c.up_dem_m = up_m
             if not self._enter(mode):
                 self._enter(Mode.LOITER)
-        # --- navigation: lateral acceleration -> bank demand ---
-        self._mode.update(c)
         p = c.params
+        # --- navigation (L1, mode logic) and TECS at NAV_RATE_HZ, as ArduPlane's
+        # navigate() and update_alt() tasks; bank from the latest demand every tick ---
+        self._since_nav += 1
+        nav_now = self._since_nav >= self._nav_divider or self._nav_due
+        if nav_now:
+            dt_nav_s = self._since_nav * dt_s
+            self._since_nav, self._nav_due = 0, False
+            self._mode.update(c)
         # Coordinated turn: tan(phi) = a / (g cos(theta))   (l1.bank_from_lateral_accel, inlined)
         cos_theta = math.cos(pitch_rad)
         bank = math.atan(c.lat_accel_mps2 / (GRAVITY_MPS2 * (cos_theta if cos_theta > 0.5 else 0.5)))
@@ -324,19 +337,20 @@ class Autopilot:
         bank = -lim if bank < -lim else (lim if bank > lim else bank)
         self._bank_dem_rad = bank
         # --- energy: throttle and pitch demand ---
-        # Stall speed grows with sqrt(load factor n = 1/cos(phi)): raise the floor in turns.
         cos_phi = math.cos(roll_rad)
-        v_min = p.airspeed_min_mps / math.sqrt(cos_phi if cos_phi > 0.3 else 0.3)
-        # MIN_GNDSPD_CM: into a strong wind, fly faster through the air by the shortfall.
-        # As ArduPlane, the ground speed along the heading: a wind blowing the
-        # aircraft backwards is a shortfall, not ground speed.
-        v_dem = self._airspeed_dem_mps
-        gs_short = p.min_groundspeed_mps - (vel_e_mps * math.sin(yaw_rad) + vel_n_mps * math.cos(yaw_rad))
-        if gs_short > 0.0:
-            v_dem += gs_short
         tecs = self._tecs
-        tecs.update(dt_s, up_m, climb_rate_mps, airspeed_mps, accel_x_mps2, pitch_rad, roll_rad,
-                    c.up_dem_m, v_dem, v_min, p.airspeed_max_mps)
+        if nav_now:
+            # Stall speed grows with sqrt(load factor n = 1/cos(phi)): raise the floor in turns.
+            v_min = p.airspeed_min_mps / math.sqrt(cos_phi if cos_phi > 0.3 else 0.3)
+            # MIN_GNDSPD_CM: into a strong wind, fly faster through the air by the shortfall.
+            # As ArduPlane, the ground speed along the heading: a wind blowing the
+            # aircraft backwards is a shortfall, not ground speed.
+            v_dem = self._airspeed_dem_mps
+            gs_short = p.min_groundspeed_mps - (vel_e_mps * math.sin(yaw_rad) + vel_n_mps * math.cos(yaw_rad))
+            if gs_short > 0.0:
+                v_dem += gs_short
+            tecs.update(dt_nav_s, up_m, climb_rate_mps, airspeed_mps, accel_x_mps2, pitch_rad,
+                        roll_rad, c.up_dem_m, v_dem, v_min, p.airspeed_max_mps)
         # --- attitude loops ---
         v = airspeed_mps if airspeed_mps > 3.0 else 3.0
         s = p.scaling_speed_mps / v                               # attitude.scaler, inlined
@@ -346,4 +360,11 @@ class Autopilot:
         sin_phi = math.sin(roll_rad)
         q_turn = GRAVITY_MPS2 / v * sin_phi * sin_phi / (cos_phi if cos_phi > 0.3 else 0.3)
         pitch_cmd = self._pitch.update(tecs.pitch_dem_rad - pitch_rad, q_turn, q_radps, s, dt_s)
-        return Controls(roll_cmd, pitch_cmd, tecs.throttle)
+        # THR_SLEWRATE on the output too, at the tick rate (ArduPlane slews the servo output
+        # every loop): TECS's 10 Hz demand steps would otherwise reach the motor as steps.
+        slew = self._thr_slew_per_s * dt_s
+        last = self._throttle_out
+        thr = tecs.throttle
+        thr = last - slew if thr < last - slew else (last + slew if thr > last + slew else thr)
+        self._throttle_out = thr
+        return Controls(roll_cmd, pitch_cmd, thr)
