@@ -61,7 +61,7 @@ def batch_arguments(p) -> None:
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--seed0", type=int, default=None, help="first seed (default: the scenario's)")
     p.add_argument("--out", help="batch folder (default runs/NAME-batch)")
-    p.add_argument("--full-logs", action="store_true", help="also write every run's flight.tlog")
+    p.add_argument("--full-logs", action="store_true", help="also write every run's flight.tlog and flush its CSV logs row by row")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -5,7 +5,8 @@ advances 1/20 s, the simulated ArduPlane endpoint sends what is due and
 handles what arrived, then the onboard mission polls its link. The bytes go
 through an in-memory pipe whose clock is the simulation's, so a run is
 deterministic and far faster than real time. The MAVLink exchange runs at
-20 Hz (a telemetry radio's pace); the physics rate is not lowered.
+10 Hz, twice the fastest stream the mission asks for (GLOBAL_POSITION_INT at
+5 Hz), so no message waits more than 0.1 s; the physics rate is not lowered.
 
 `run_mission(scenario, out_dir)` flies a whole mission and writes the run
 folder; its summary is the same for the same scenario and seed, byte for byte,
@@ -31,7 +32,7 @@ from cosim.onboard.transport import memory_pipe
 from cosim.scenario import Scenario
 from cosim.world import World
 
-AIRFRAME_STEPS_PER_TICK = 6  # 6 / 120 Hz = one 20 Hz MAVLink tick
+AIRFRAME_STEPS_PER_TICK = 12  # 12 / 120 Hz = one 10 Hz MAVLink tick
 HEAR_PERIOD_S = 0.5  # the simulated sniffer hands over what it heard at this pace
 ERROR_STEP_S = 10.0
 
@@ -93,7 +94,9 @@ def error_vs_time(history, mac: str, true_en, area_m, t_end_s: float, step_s: fl
 
 
 def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots: bool = True) -> dict:
-    """Fly one closed-loop mission; write the run folder; return summary.json's content."""
+    """Fly one closed-loop mission; write the run folder; return summary.json's content.
+
+    full_logs=False (a batch's runs): no flight.tlog, and the CSV logs are buffered."""
     wall0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -106,7 +109,9 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
     if full_logs:
         tlog = TlogWriter(out_dir / "flight.tlog")
         link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir)
+    # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
+    # the summary is what it needs, and a flush per row is a tenth of its time.
+    logs = MissionLogs(out_dir, flush_rows=full_logs)
     mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
                       np.random.default_rng(world.onboard_seed))
     limit_s = time_limit_s(scenario)

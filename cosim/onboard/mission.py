@@ -73,7 +73,8 @@ class MissionConfig:
     home_en: tuple[float, float]  # used until the vehicle reports its home
     stream_rates_hz: dict = field(default_factory=lambda: {
         "GLOBAL_POSITION_INT": 5.0, "GPS_RAW_INT": 1.0, "ATTITUDE": 1.0, "VFR_HUD": 1.0,
-        "SYS_STATUS": 1.0, "BATTERY_STATUS": 1.0, "WIND": 1.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0})
+        "SYS_STATUS": 1.0, "BATTERY_STATUS": 1.0, "WIND": 1.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
+        "NAV_CONTROLLER_OUTPUT": 0.0})  # 0: off (the mission does not read it)
     focus_mac: str | None = None  # the device of the posterior snapshots (None: the planner's first)
     snapshot_times_s: tuple[float, ...] = (305.0, 532.0)  # the paper's 5:05 and 8:52; the end is added
     snapshot_grid: int = 50

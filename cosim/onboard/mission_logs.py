@@ -3,7 +3,8 @@
 `track.csv` (the vehicle as it reports itself), `packets.csv` (every frame kept,
 placed where the position filter says the drone was), `estimates.csv` (each new
 estimate of each device), and `flight.tlog` through the link's message hook. A
-crash or Ctrl-C loses at most the row being written.
+crash or Ctrl-C loses at most the row being written. With flush_rows=False (the
+runs of a batch) rows are buffered and written when the logs close.
 """
 
 from __future__ import annotations
@@ -18,15 +19,17 @@ ESTIMATE_COLUMNS = ("t_s", "mac", "east_m", "north_m", "n_measurements", "conver
 
 
 class _CsvLog:
-    def __init__(self, path: Path, columns: tuple[str, ...]):
+    def __init__(self, path: Path, columns: tuple[str, ...], flush_rows: bool = True):
         self._fh = open(path, "w", newline="")
         self._writer = csv.writer(self._fh)
         self._writer.writerow(columns)
         self._fh.flush()
+        self._flush_rows = flush_rows
 
     def row(self, values) -> None:
         self._writer.writerow(values)
-        self._fh.flush()
+        if self._flush_rows:
+            self._fh.flush()
 
     def close(self) -> None:
         if not self._fh.closed:
@@ -36,13 +39,13 @@ class _CsvLog:
 class MissionLogs:
     """Opens the CSV logs in `out_dir`; `close()` is idempotent."""
 
-    def __init__(self, out_dir: Path):
+    def __init__(self, out_dir: Path, flush_rows: bool = True):
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.out_dir = out_dir
-        self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS)
-        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS)
-        self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS)
+        self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS, flush_rows)
+        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows)
+        self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows)
 
     def close(self) -> None:
         for log in (self.track, self.packets, self.estimates):
