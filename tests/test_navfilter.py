@@ -89,3 +89,22 @@ def test_history_is_bounded():
     for k in range(200):
         nf.add_fix(0.2 * k, [k, 0, 80], [5, 0, 0])
     assert nf.n_fixes == 50 and nf.smooth().shape == (50, 6)
+
+
+def test_filtering_when_asked_equals_filtering_every_fix():
+    """Fixes are filtered when a position is next asked for; asking after every fix or
+    once at the end gives the same numbers, bit for bit."""
+    rng = np.random.default_rng(3)
+    t_fix = np.arange(0.0, 60.0, 0.2)
+    p_fix, v_fix = _track(t_fix)
+    z_p = p_fix + 2.5 * rng.standard_normal(p_fix.shape)
+    z_v = v_fix + 0.3 * rng.standard_normal(v_fix.shape)
+    eager, lazy = NavFilter(), NavFilter()
+    for k, t in enumerate(t_fix):
+        assert eager.add_fix(t, z_p[k], z_v[k]) and lazy.add_fix(t, z_p[k], z_v[k])
+        eager.position_at(t)
+    assert not lazy.add_fix(t_fix[-1], z_p[-1], z_v[-1])  # rejected before any filtering
+    assert lazy.last_fix_t_s == eager.last_fix_t_s == t_fix[-1]
+    for t in (0.1, 17.3, 59.9):
+        assert np.array_equal(lazy.position_at(t), eager.position_at(t))
+    assert np.array_equal(lazy.smooth(), eager.smooth())

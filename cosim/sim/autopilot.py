@@ -1,11 +1,14 @@
 """ArduPlane-like autopilot: modes -> L1 bank demand + TECS -> roll/pitch loops -> Controls.
 
-One tick, at RATE_HZ in simulation time (never the wall clock):
+One tick, at RATE_HZ (60 Hz) in simulation time (never the wall clock); as in
+ArduPlane's scheduler, navigation and TECS run at NAV_RATE_HZ (10 Hz, its
+navigate() and update_alt() tasks) and the rest at every tick:
 
-    mode.update(ctx)            lateral acceleration (L1) and height demand
-    bank = atan(a / g)          limited to LIM_ROLL_CD             (l1.bank_from_lateral_accel)
-    TECS                        throttle and pitch demand           (tecs.py)
-    roll / pitch rate loops     elevon roll / pitch commands        (attitude.py)
+    mode.update(ctx)            lateral acceleration (L1) and height demand      10 Hz
+    TECS                        throttle and pitch demand  (tecs.py)             10 Hz
+    bank = atan(a / g)          limited to LIM_ROLL_CD     (l1.bank_from_lateral_accel)
+    roll / pitch rate loops     elevon roll / pitch commands (attitude.py)
+    THR_SLEWRATE                on the throttle output
 
 Into a strong wind the airspeed demand is raised by any shortfall of the
 ground speed below MIN_GNDSPD_CM (as ArduPlane does), so a gust stronger than
