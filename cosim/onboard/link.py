@@ -33,6 +33,7 @@ Every command is a `PendingCommand`: sent at once, re-sent every
 `retry_interval_s` (on the link's clock) until its COMMAND_ACK, and after
 `max_tries` sends without an answer it ends with `.error` = "timed out".
 Missions (`PendingMission`) and parameters (`PendingParam`) follow the same rule.
+These objects, and the mission-upload protocol, are in `pending.py`.
 
 Clocks. `clock()` (seconds) measures heartbeat periods and timeouts: the
 simulation's clock in lock-step, the transport's monotonic wall clock on a real
@@ -72,6 +73,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.onboard import telemetry as tm
+from cosim.onboard.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
 
 ONBOARD_SYSID = 1
 ONBOARD_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
@@ -97,11 +99,6 @@ DEFAULT_RATES_HZ = {
 _MISSION_RESULT_NAMES = {v.name: k for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items()}
 
 
-def command_name(command: int) -> str:
-    entry = mavlink2.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else f"MAV_CMD {command}"
-
-
 def message_id(name_or_id: str | int) -> int:
     """'GLOBAL_POSITION_INT' or 33 -> 33. Unknown names raise ValueError."""
     if isinstance(name_or_id, int):
@@ -119,100 +116,6 @@ class VehicleInfo:
     mav_type: int
     autopilot: int
     flavour: str            # 'ardupilot' or 'px4' (anything else is treated as ardupilot)
-
-
-class _Retrying:
-    """Shared re-send bookkeeping for commands, missions and parameters."""
-
-    what = "request"
-
-    def __init__(self, max_tries: int, retry_interval_s: float):
-        self.max_tries = max_tries
-        self.retry_interval_s = retry_interval_s
-        self.tries = 0
-        self.done = False
-        self.error: str | None = None
-        self.t_last_sent_s = -math.inf
-        self.t_done_s: float | None = None
-
-    def _finish(self, t_s: float, error: str | None = None) -> None:
-        if not self.done:
-            self.done = True
-            self.error = error
-            self.t_done_s = t_s
-
-    def _due(self, now_s: float) -> bool:
-        return not self.done and now_s - self.t_last_sent_s >= self.retry_interval_s
-
-    def _timed_out(self) -> bool:
-        return self.tries >= self.max_tries
-
-
-class PendingCommand(_Retrying):
-    """A COMMAND_LONG / COMMAND_INT awaiting its COMMAND_ACK.
-
-    `.done` once answered or given up; `.result` the MAV_RESULT (None if no ACK
-    came); `.accepted` True only for MAV_RESULT_ACCEPTED; `.error` a sentence
-    when not accepted (the result's name, or 'timed out').
-    """
-
-    def __init__(self, command: int, build: Callable[[int], object], max_tries: int, retry_interval_s: float):
-        super().__init__(max_tries, retry_interval_s)
-        self.command = command
-        self.name = command_name(command)
-        self._build = build  # confirmation number -> message
-        self.result: int | None = None
-
-    @property
-    def accepted(self) -> bool:
-        return self.result == mavlink2.MAV_RESULT_ACCEPTED
-
-    def __repr__(self):
-        state = "pending" if not self.done else (self.error or "accepted")
-        return f"PendingCommand({self.name}, tries={self.tries}, {state})"
-
-
-class PendingMission(_Retrying):
-    """A mission upload (MISSION_COUNT -> MISSION_REQUEST_INT* -> MISSION_ITEM_INT* -> MISSION_ACK)."""
-
-    def __init__(self, items: list, max_tries: int, retry_interval_s: float):
-        super().__init__(max_tries, retry_interval_s)
-        self.items = items            # MISSION_ITEM_INT messages, seq order
-        self.count = len(items)
-        self.result: int | None = None  # MAV_MISSION_RESULT
-        self.last_sent_seq: int | None = None  # None: the count is what we last sent
-        self.max_seq_requested = -1
-
-    @property
-    def accepted(self) -> bool:
-        return self.done and self.error is None
-
-    def __repr__(self):
-        state = "pending" if not self.done else (self.error or "accepted")
-        return f"PendingMission({self.count} items, {state})"
-
-
-class PendingParam(_Retrying):
-    """A PARAM_REQUEST_READ or PARAM_SET awaiting the PARAM_VALUE that answers it."""
-
-    def __init__(self, name: str, build: Callable[[], object], requested: float | None,
-                 max_tries: int, retry_interval_s: float):
-        super().__init__(max_tries, retry_interval_s)
-        self.name = name
-        self._build = build
-        self.requested = requested
-        self.value: float | None = None
-
-    @property
-    def accepted(self) -> bool:
-        return self.done and self.error is None
-
-    def _matches(self, value: float) -> bool:
-        # PARAM_VALUE carries a float32: compare at that precision.
-        return self.requested is None or abs(value - self.requested) <= 1e-6 * max(1.0, abs(self.requested))
-
-    def __repr__(self):
-        return f"PendingParam({self.name}, value={self.value}, error={self.error})"
 
 
 class _Sink:
@@ -252,7 +155,7 @@ class Link:
         self.last_position: tm.Position | None = None
         self._next_heartbeat_s = -math.inf
         self._commands: dict[int, deque[PendingCommand]] = {}
-        self._mission: PendingMission | None = None
+        self._upload = MissionUpload(self.send)
         self._params: dict[str, deque[PendingParam]] = {}
 
     # ----------------------------------------------------------------- plumbing
@@ -347,10 +250,10 @@ class Link:
         elif kind == "COMMAND_ACK":
             self._on_command_ack(msg, now_s)
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            self._on_mission_request(msg, now_s)
+            self._upload.on_request(msg.seq, now_s)
             return
         elif kind == "MISSION_ACK":
-            self._on_mission_ack(msg, now_s)
+            self._upload.on_ack(msg.type, self.vehicle_time_s)
             return
         elif kind == "PARAM_VALUE":
             self._on_param_value(event, now_s)
@@ -406,7 +309,7 @@ class Link:
         pending._finish(self.vehicle_time_s, error)
 
     def _service_retries(self, now_s: float) -> None:
-        if self._mission is None and not any(self._commands.values()) and not any(self._params.values()):
+        if self._upload.mission is None and not any(self._commands.values()) and not any(self._params.values()):
             return  # the common tick: nothing awaits an answer
         for queue in self._commands.values():
             for pending in list(queue):
@@ -418,13 +321,7 @@ class Link:
                                     f"{pending.tries} tries ({pending.tries * pending.retry_interval_s:g} s): timed out")
                 else:
                     self._send_command(pending, now_s)
-        mission = self._mission
-        if mission is not None and mission._due(now_s):
-            if mission._timed_out():
-                mission._finish(self.vehicle_time_s, f"mission upload: no answer after {mission.tries} tries: timed out")
-                self._mission = None
-            else:
-                self._send_mission_step(mission, now_s)
+        self._upload.service(now_s, self.vehicle_time_s)
         for queue in self._params.values():
             for pending in list(queue):
                 if not pending._due(now_s):
@@ -520,42 +417,10 @@ class Link:
         msgs = [self._mav.mission_item_int_encode(ts, tc, seq, frame, mavlink2.MAV_CMD_NAV_WAYPOINT, 0, 1,
                                                   0, 0, 0, 0, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
                 for seq, (frame, lat, lon, alt) in enumerate(items)]
-        if self._mission is not None:
-            self._mission._finish(self.vehicle_time_s, "mission upload superseded by a newer one")
-        mission = PendingMission(msgs, self.max_tries, self.retry_interval_s)
-        self._mission = mission
-        self._send_mission_step(mission, self.clock())
+        build_count = lambda: self._mav.mission_count_encode(ts, tc, len(msgs))
+        mission = PendingMission(msgs, build_count, self.max_tries, self.retry_interval_s)
+        self._upload.start(mission, self.clock(), self.vehicle_time_s)
         return mission
-
-    def _send_mission_step(self, mission: PendingMission, now_s: float) -> None:
-        ts, tc = self._target()
-        if mission.last_sent_seq is None:
-            self.send(self._mav.mission_count_encode(ts, tc, mission.count))
-        else:
-            self.send(mission.items[mission.last_sent_seq])
-        mission.tries += 1
-        mission.t_last_sent_s = now_s
-
-    def _on_mission_request(self, msg, now_s: float) -> None:
-        mission = self._mission
-        if mission is None or not 0 <= msg.seq < mission.count:
-            return
-        mission.last_sent_seq = msg.seq
-        mission.max_seq_requested = max(mission.max_seq_requested, msg.seq)
-        mission.tries = 0  # progress: the retry budget starts again
-        self._send_mission_step(mission, now_s)
-
-    def _on_mission_ack(self, msg, now_s: float) -> None:
-        mission = self._mission
-        if mission is None:
-            return
-        mission.result = msg.type
-        self._mission = None
-        if msg.type == mavlink2.MAV_MISSION_ACCEPTED and mission.max_seq_requested == mission.count - 1:
-            mission._finish(self.vehicle_time_s)
-        else:
-            name = mavlink2.enums["MAV_MISSION_RESULT"].get(msg.type)
-            mission._finish(self.vehicle_time_s, f"mission upload refused: {name.name if name else msg.type}")
 
     def start_mission(self) -> PendingCommand:
         """Switch to AUTO (PX4: AUTO.MISSION) to fly the uploaded mission."""
