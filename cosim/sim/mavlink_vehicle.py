@@ -32,9 +32,10 @@ Answers:
 - The mission protocol both ways (MISSION_COUNT / MISSION_REQUEST_INT /
   MISSION_ITEM_INT / MISSION_ACK, MISSION_REQUEST_LIST, MISSION_CLEAR_ALL;
   seq 0 is home and is not flown; NAV_WAYPOINT items), MISSION_ITEM_INT with
-  current=2 (guided point; GUIDED mode only) and current=3 (altitude change).
+  current=2 (guided point; GUIDED mode only) and current=3 (altitude change):
+  `mavlink_mission.py`.
 - PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET for the ArduPlane
-  parameters the autopilot honours (`autopilot.params`).
+  parameters the autopilot honours (`autopilot.params`): `mavlink_params.py`.
 - FILE_TRANSFER_PROTOCOL: answered "file not found" at once (we hold no files),
   so MAVProxy / QGC fall back to the parameter protocol without a timeout.
 
@@ -55,12 +56,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.sim.gps import EkfPositionModel, GpsModel
+from cosim.sim.mavlink_mission import MissionProtocol, deg_e7
+from cosim.sim.mavlink_params import ParamProtocol
 
 SYSID = 1
 COMPID = 1
 HEARTBEAT_PERIOD_S = 1.0
-MISSION_RETRY_S = 1.0       # re-request a stalled mission item after this long
-MISSION_MAX_RETRIES = 5
 LOG_EPOCH_S = 1_704_067_200.0  # SYSTEM_TIME's UNIX time = this + simulated time (deterministic)
 
 # Streams and their default rates (Hz), grouped as ArduPilot's SRx_ parameters.
@@ -144,11 +145,10 @@ class MavlinkVehicle:
         for name, hz in {**DEFAULT_RATES_HZ, **(rates_hz or {})}.items():
             self._set_rate(name, hz, 0.0)
         self._next_heartbeat_s = 0.0
-        self._mission_items: list[tuple] = []   # (command, frame, lat_e7, lon_e7, z, p1..p4) incl. home at 0
-        self._upload: dict | None = None
-        self._last_upload: tuple | None = None   # (src, count, MAV_MISSION_RESULT) of the last finished upload
-        self._last_mission_index = self.autopilot.mission_index
-        self._last_mission_done = self.autopilot.mission_done
+        self._missions = MissionProtocol(self._mav, self.autopilot, origin, up_from_frame=self._up_from_frame,
+                                         current_up_m=lambda: self._st().up_m,
+                                         send_current=lambda: self._send_named("MISSION_CURRENT"))
+        self._params = ParamProtocol(self._mav, self.autopilot)
         self._wind_ned = None
         self._state = None
         self._t_s = vehicle.t_s
@@ -207,19 +207,7 @@ class MavlinkVehicle:
                     self._next_s[name] = _next_due(due_s, self._intervals_s[name], t_s)
                     self._send_named(name)
             self._next_any_s = min(self._next_s.values(), default=math.inf)
-        ap = self.autopilot
-        index, done = ap.mission_index, ap.mission_done
-        if index != self._last_mission_index or done != self._last_mission_done:
-            # MISSION_ITEM_REACHED carries the reached item's seq (home is seq 0); the
-            # last waypoint is "reached" when the mission completes (index stays put).
-            if self._mission_items and int(ap.mode) == 10:
-                if index > self._last_mission_index:
-                    for seq in range(self._last_mission_index + 1, index + 1):
-                        self._send(self._mav.mission_item_reached_encode(seq))
-                if done and not self._last_mission_done:
-                    self._send(self._mav.mission_item_reached_encode(index + 1))
-            self._last_mission_index, self._last_mission_done = index, done
-        self._service_upload(t_s)
+        self._missions.tick(t_s)
 
     def run_until(self, t_s: float, steps_per_tick: int = 2) -> None:
         """Step the vehicle (and tick after each `steps_per_tick` 120 Hz steps) until t_s."""
@@ -319,7 +307,7 @@ class MavlinkVehicle:
         elif name == "SYSTEM_TIME":
             self._send(m.system_time_encode(int(round((LOG_EPOCH_S + self._t_s) * 1e6)), self._boot_ms()))
         elif name == "MISSION_CURRENT":
-            total = len(self._mission_items)
+            total = len(self._missions.items)
             seq = self.autopilot.mission_index + 1 if total else 0
             state = mavlink2.MISSION_STATE_NO_MISSION if not total else (
                 mavlink2.MISSION_STATE_COMPLETE if self.autopilot.mission_done else mavlink2.MISSION_STATE_ACTIVE)
@@ -366,7 +354,7 @@ class MavlinkVehicle:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "COMMAND_LONG":
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
-            x, y = _deg_e7(msg.param5), _deg_e7(msg.param6)
+            x, y = deg_e7(msg.param5), deg_e7(msg.param6)
             result = self._command(msg.command, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, p, x, y, msg.param7, t_s)
             self._ack(msg.command, result, src)
         elif kind == "COMMAND_INT":
@@ -391,12 +379,9 @@ class MavlinkVehicle:
         elif kind == "REQUEST_DATA_STREAM":
             self._request_data_stream(msg.req_stream_id, msg.req_message_rate if msg.start_stop else 0, t_s)
         elif kind.startswith("MISSION_"):
-            try:
-                self._mission_message(kind, msg, src, t_s)
-            except (ValueError, OverflowError):      # NaN coordinates and the like
-                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
+            self._missions.handle(kind, msg, src, t_s)
         elif kind.startswith("PARAM_"):
-            self._param_message(kind, msg)
+            self._params.handle(kind, msg)
 
     def _ftp(self, msg, src) -> None:
         """MAVLink FTP: we hold no files. Answer at once (ACK session resets, NAK the rest) so a
@@ -539,157 +524,6 @@ class MavlinkVehicle:
             for name in names:
                 self._set_rate(name, rate_hz, t_s)
 
-    # ---------------------------------------------------------------- missions
-    def _item_to_enu(self, frame: int, lat_e7: int, lon_e7: int, z: float) -> tuple[float, float, float]:
-        up = self._up_from_frame(frame, z)
-        if up is None:
-            up = self._st().up_m
-        e, n, _ = self.origin.to_enu(lat_e7 * 1e-7, lon_e7 * 1e-7, self.origin.alt_m)
-        return e, n, up
-
-    def _mission_ack(self, src, result: int, mission_type: int = 0) -> None:
-        self._send(self._mav.mission_ack_encode(src[0], src[1], result, mission_type))
-
-    def _mission_message(self, kind: str, msg, src, t_s: float) -> None:
-        mission_type = getattr(msg, "mission_type", 0)
-        if kind == "MISSION_COUNT":
-            if mission_type != mavlink2.MAV_MISSION_TYPE_MISSION:
-                self._mission_ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mission_type)
-            elif msg.count == 0:
-                self._mission_items = []
-                self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
-            else:
-                self._last_upload = None
-                self._upload = {"src": src, "count": msg.count, "items": [], "t_s": t_s, "retries": 0}
-                self._send(self._mav.mission_request_int_encode(src[0], src[1], 0))
-        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
-            if kind == "MISSION_ITEM_INT":
-                lat_e7, lon_e7 = msg.x, msg.y
-            else:
-                lat_e7, lon_e7 = _deg_e7(msg.x), _deg_e7(msg.y)
-            if msg.current in (2, 3):
-                self._guided_item(msg, lat_e7, lon_e7, src)
-                return
-            self._upload_item(msg, lat_e7, lon_e7, src, t_s)
-        elif kind == "MISSION_REQUEST_LIST":
-            count = len(self._mission_items) if mission_type == mavlink2.MAV_MISSION_TYPE_MISSION else 0
-            self._send(self._mav.mission_count_encode(src[0], src[1], count, mission_type))
-        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if not 0 <= msg.seq < len(self._mission_items):
-                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE)
-                return
-            cmd, frame, lat_e7, lon_e7, z, p1, p2, p3, p4 = self._mission_items[msg.seq]
-            current = 1 if msg.seq == self.autopilot.mission_index + 1 else 0
-            self._send(self._mav.mission_item_int_encode(src[0], src[1], msg.seq, frame, cmd, current, 1,
-                                                         p1, p2, p3, p4, lat_e7, lon_e7, z))
-        elif kind == "MISSION_CLEAR_ALL":
-            self._mission_items = []
-            self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED, mission_type)
-        elif kind == "MISSION_SET_CURRENT":
-            self._send_named("MISSION_CURRENT")
-
-    def _guided_item(self, msg, lat_e7: int, lon_e7: int, src) -> None:
-        # ArduPlane handle_guided_request: only while GUIDED; current=3 changes only the altitude.
-        ap = self.autopilot
-        if int(ap.mode) != 15:
-            self._mission_ack(src, mavlink2.MAV_MISSION_ERROR)
-            return
-        try:
-            e, n, up = self._item_to_enu(msg.frame, lat_e7, lon_e7, msg.z)
-            if msg.current == 3:
-                ap.set_target_altitude(up)
-            else:
-                loiter = ap.params["WP_LOITER_RAD"]
-                ap.guided((e, n), abs(loiter), clockwise=loiter >= 0, up_m=up)
-        except (ValueError, UserError):
-            self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
-            return
-        self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
-
-    def _upload_item(self, msg, lat_e7: int, lon_e7: int, src, t_s: float) -> None:
-        up = self._upload
-        if up is None:
-            done = self._last_upload
-            if done is not None and done[0] == src and msg.seq == done[1] - 1:
-                self._mission_ack(src, done[2])   # our ACK was lost: the sender repeats its last item
-            return
-        if src != up["src"]:
-            return
-        expected = len(up["items"])
-        if msg.seq != expected:
-            self._send(self._mav.mission_request_int_encode(src[0], src[1], expected))  # ask again, in order
-            return
-        up["items"].append((msg.command, msg.frame, lat_e7, lon_e7, msg.z, msg.param1, msg.param2, msg.param3,
-                            msg.param4))
-        up["t_s"], up["retries"] = t_s, 0
-        if len(up["items"]) < up["count"]:
-            self._send(self._mav.mission_request_int_encode(src[0], src[1], len(up["items"])))
-            return
-        self._upload = None
-        result = self._accept_mission(up["items"])
-        self._last_upload = (src, up["count"], result)
-        self._mission_ack(src, result)
-
-    def _accept_mission(self, items: list[tuple]) -> int:
-        """Install an uploaded mission (item 0 = home, not flown) -> MAV_MISSION_RESULT."""
-        waypoints = []
-        for cmd, frame, lat_e7, lon_e7, z, *_ in items[1:]:
-            if cmd != mavlink2.MAV_CMD_NAV_WAYPOINT:
-                return mavlink2.MAV_MISSION_UNSUPPORTED
-            try:
-                waypoints.append(self._item_to_enu(frame, lat_e7, lon_e7, z))
-            except ValueError:
-                return mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
-        try:
-            if waypoints:
-                self.autopilot.set_mission(waypoints)
-        except UserError:
-            return mavlink2.MAV_MISSION_INVALID
-        self._mission_items = list(items)
-        self._last_mission_index = self.autopilot.mission_index
-        self._last_mission_done = self.autopilot.mission_done
-        return mavlink2.MAV_MISSION_ACCEPTED
-
-    def _service_upload(self, t_s: float) -> None:
-        up = self._upload
-        if up is None or t_s - up["t_s"] < MISSION_RETRY_S:
-            return
-        if up["retries"] >= MISSION_MAX_RETRIES:
-            self._upload = None
-            self._mission_ack(up["src"], mavlink2.MAV_MISSION_OPERATION_CANCELLED)
-            return
-        up["retries"] += 1
-        up["t_s"] = t_s
-        self._send(self._mav.mission_request_int_encode(up["src"][0], up["src"][1], len(up["items"])))
-
-    # ---------------------------------------------------------------- params
-    def _param_value(self, name: str) -> None:
-        params = self.autopilot.params
-        names = params.names()
-        self._send(self._mav.param_value_encode(name.encode("ascii"), float(params[name]),
-                                                mavlink2.MAV_PARAM_TYPE_REAL32, len(names), names.index(name)))
-
-    def _param_message(self, kind: str, msg) -> None:
-        params = self.autopilot.params
-        if kind == "PARAM_REQUEST_LIST":
-            for name in params.names():
-                self._param_value(name)
-            return
-        name = _param_id(msg.param_id)
-        if kind == "PARAM_REQUEST_READ":
-            names = params.names()
-            if msg.param_index >= 0:
-                if msg.param_index < len(names):
-                    self._param_value(names[msg.param_index])
-            elif name in params:
-                self._param_value(name)
-        elif kind == "PARAM_SET" and name in params:
-            try:
-                params.set(name, msg.param_value)
-            except UserError as exc:
-                self._send(self._mav.statustext_encode(mavlink2.MAV_SEVERITY_WARNING, str(exc)[:50].encode("ascii", "replace")))
-            self._param_value(name)  # ArduPilot answers a PARAM_SET with the value now in force
-
 
 def _next_due(due_s: float, period_s: float, now_s: float) -> float:
     """Next send time on a fixed grid; after a gap (or a period shorter than the tick), from now."""
@@ -699,15 +533,6 @@ def _next_due(due_s: float, period_s: float, now_s: float) -> float:
 
 def _i16(value: float) -> int:
     return max(-32768, min(32767, int(round(value))))
-
-
-def _deg_e7(deg: float) -> int:
-    return 0 if math.isnan(deg) else int(round(deg * 1e7))
-
-
-def _param_id(raw) -> str:
-    text = raw if isinstance(raw, str) else raw.decode("ascii", "replace")
-    return text.rstrip("\x00")
 
 
 def _throttle_pct(vehicle) -> int:
