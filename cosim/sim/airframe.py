@@ -1,4 +1,4 @@
-"""The JSBSim eBee airframe: load, trim, step at 120 Hz, state in SI units.
+"""The JSBSim eBee airframe: load, step at 120 Hz, state in SI units (trim: trim.py).
 
 `Airframe` owns one `jsbsim.FGFDMExec` running the model in `aircraft/ebee/`.
 JSBSim speaks feet, pounds and Rankine; everything here is converted at this
@@ -11,11 +11,9 @@ Design points (see docs/interfaces.md for the contract):
   `get_property_value`, measured in tools/bench_airframe.py).
 - Every property the wrapper writes is checked to exist right after the model
   loads, because JSBSim silently creates a misspelled property on write.
-- Trim is our own (JSBSim's do_trim fails on this small model, "Trim Failed"):
-  scipy's least_squares solves alpha, symmetric elevon, elevon difference
-  (the propeller's reaction torque) and throttle so that udot = wdot = qdot =
-  pdot = 0 in level flight, with the propeller spun up to its steady speed;
-  results are cached per (model, airspeed, altitude), so reset() costs a few ms.
+- Trim is our own (JSBSim's do_trim fails on this small model), a least-squares
+  solve in trim.py; results are cached per (model, airspeed, altitude), so
+  reset() costs a few ms.
 - Determinism: reset() loads a fresh FGFDMExec (~3 ms), because JSBSim's
   initial-condition setters carry round-off from earlier values; so the same
   inputs give bit-identical flights whatever was flown before. Consequence:
@@ -31,16 +29,18 @@ import math
 import os
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jsbsim
 import numpy as np
-from scipy.optimize import least_squares
 
 from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
 from cosim.sim.atmosphere import GustProfile, turbulence_settings, wind_ned_mps
+
+if TYPE_CHECKING:
+    from cosim.sim.trim import TrimPoint
 
 FT_M = 0.3048  # m per ft
 LBF_N = 4.4482216152605  # N per lbf
@@ -125,22 +125,6 @@ class AirframeState:
     thrust_n: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class TrimPoint:
-    """Steady level flight: alpha (rad), Controls.pitch/roll and ESC duty at full supply.
-
-    roll is the small elevon difference that holds the propeller's reaction torque.
-    """
-
-    airspeed_mps: float
-    alt_m: float
-    alpha_rad: float
-    pitch: float
-    roll: float
-    throttle_at_max_volts: float  # duty with supply = MOTOR_MAX_VOLTS
-    residual: float  # max |udot, wdot (m/s^2), qdot (rad/s^2)| at the solution
-
-
 # Properties the wrapper writes: each is checked to exist after load.
 _WRITTEN = (
     "fcs/aileron-cmd-norm",
@@ -209,7 +193,7 @@ _READ = (
     "atmosphere/T-R",
     "atmosphere/rho-slugs_ft3",
 )
-# Read by the trim solver and at load only.
+# Read by the trim solver (trim.py) and at load only.
 _READ_OTHER = (
     "inertia/mass-slugs",
     "accelerations/udot-ft_sec2",
@@ -219,15 +203,8 @@ _READ_OTHER = (
 )
 
 _TWO_PI = 2.0 * math.pi
-# Attributes that bind an Airframe to its current FGFDMExec (saved around a trim solve).
-_BINDINGS = ("_fdm", "_nodes", "_run", "_set_ail", "_set_elev", "_set_thr", "_getters", "_lbf_to_mps2",
-             "_controls", "_duty", "_supply_v", "_wind", "_turb")
 _new_object = object.__new__
 _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(AirframeState))
-
-# Trim cache shared by all Airframe instances of one model file:
-# (model xml path, airspeed mm/s, altitude dm) -> TrimPoint.
-_TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
 
 
 def ecef_to_en(origin: GeoOrigin) -> tuple[tuple[float, float, float], tuple[float, ...]]:
@@ -312,13 +289,10 @@ class Airframe:
         return self.state
 
     def trim_point(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
-        """Level-flight trim at true airspeed and altitude (cached; solved with the FDM)."""
-        key = (self._xml_key, round(airspeed_mps * 1000), round(alt_m * 10))
-        tp = _TRIM_CACHE.get(key)
-        if tp is None:
-            tp = self._solve_trim(airspeed_mps, alt_m)
-            _TRIM_CACHE[key] = tp
-        return tp
+        """Level-flight trim at true airspeed and altitude (cached; solved with the FDM, see trim.py)."""
+        from cosim.sim.trim import trim_point  # here, not at the top: trim.py imports this module
+
+        return trim_point(self, airspeed_mps, alt_m)
 
     def stall_speed_mps(self, alt_m: float) -> float:
         """Lowest speed with a level trim (trim alpha reaches CLmax), by bisection, +-0.01 m/s."""
@@ -572,45 +546,6 @@ class Airframe:
                 self._run()
         self._set_ic(*ic)
         self._fdm.run_ic()
-
-    def _solve_trim(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
-        """Solve (alpha, pitch, roll, duty) for udot = wdot = qdot = pdot = 0, wings level, gamma = 0."""
-        # The solve runs on its own freshly loaded model (the same inputs give the same
-        # trim) and leaves the flight in progress untouched.
-        bound = {k: getattr(self, k) for k in _BINDINGS}
-        try:
-            return self._solve_trim_fresh(airspeed_mps, alt_m)
-        finally:
-            for k, v in bound.items():
-                setattr(self, k, v)
-
-    def _solve_trim_fresh(self, airspeed_mps: float, alt_m: float) -> TrimPoint:
-        lat, lon = self.origin.lat_deg, self.origin.lon_deg
-        self._new_fdm()
-        saved = (self._wind, self._turb)
-        self._wind, self._turb = (0.0, 0.0, 0.0), (0, 0.0, 0)
-        self._apply_atmosphere(turbulence=False)
-        supply = self._supply_v
-        self._supply_v = MOTOR_MAX_VOLTS
-        get_ud = self._nodes["accelerations/udot-ft_sec2"].get_double_value
-        get_wd = self._nodes["accelerations/wdot-ft_sec2"].get_double_value
-        get_qd = self._nodes["accelerations/qdot-rad_sec2"].get_double_value
-        get_pd = self._nodes["accelerations/pdot-rad_sec2"].get_double_value
-
-        def residual(x):
-            alpha, pitch, roll, thr = x
-            self._settle((lat, lon, alt_m, 0.0, airspeed_mps, alpha), Controls(roll, pitch, thr))
-            # Angular accelerations scaled by a typical lever (c/2) so the residuals weigh alike.
-            return np.array([get_ud() * FT_M, get_wd() * FT_M, get_qd() * 0.13, get_pd() * 0.13])
-
-        x0 = np.array([0.03, 0.0, 0.0, 0.4])
-        sol = least_squares(residual, x0, bounds=([-0.15, -1.0, -0.3, 0.0], [0.25, 1.0, 0.3, 1.0]), diff_step=1e-4,
-                            xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=200)
-        res = residual(sol.x)
-        self._supply_v = supply
-        self._wind, self._turb = saved
-        alpha, pitch, roll, thr = (float(v) for v in sol.x)
-        return TrimPoint(airspeed_mps, alt_m, alpha, pitch, roll, thr, float(np.max(np.abs(res / [1, 1, 0.13, 0.13]))))
 
 
 def _load_fdm(aircraft_dir: Path, model: str) -> jsbsim.FGFDMExec:
