@@ -96,7 +96,6 @@ DEFAULT_RATES_HZ = {
     "SYS_STATUS": 1.0, "BATTERY_STATUS": 1.0, "WIND": 1.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
 }
 
-_MISSION_RESULT_NAMES = {v.name: k for k, v in mavlink2.enums["MAV_MISSION_RESULT"].items()}
 
 
 def message_id(name_or_id: str | int) -> int:
