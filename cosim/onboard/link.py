@@ -97,7 +97,6 @@ DEFAULT_RATES_HZ = {
 }
 
 
-
 def message_id(name_or_id: str | int) -> int:
     """'GLOBAL_POSITION_INT' or 33 -> 33. Unknown names raise ValueError."""
     if isinstance(name_or_id, int):
