@@ -1,7 +1,7 @@
 """The lock-step co-simulation: the world and the onboard mission joined by MAVLink bytes.
 
 One tick: the vehicle (JSBSim airframe at 120 Hz, autopilot at 60 Hz, battery)
-advances 1/20 s, the simulated ArduPlane endpoint sends what is due and
+advances 1/10 s, the simulated ArduPlane endpoint sends what is due and
 handles what arrived, then the onboard mission polls its link. The bytes go
 through an in-memory pipe whose clock is the simulation's, so a run is
 deterministic and far faster than real time. The MAVLink exchange runs at
@@ -110,7 +110,7 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
         tlog = TlogWriter(out_dir / "flight.tlog")
         link.add_hook(tlog.record)
     # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
-    # the summary is what it needs, and a flush per row is a tenth of its time.
+    # the summary is what it needs, and a write per row costs a batch ~3 % of its time.
     logs = MissionLogs(out_dir, flush_rows=full_logs)
     mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
                       np.random.default_rng(world.onboard_seed))
