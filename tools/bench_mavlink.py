@@ -8,8 +8,8 @@
 2. tick: the cost the MAVLink layer adds to the lock-stepped co-simulation:
    the real Vehicle stepped 1/60 s at a time for `--sim-seconds`, bare and then with
    `MavlinkVehicle.tick()` + `Link.poll()` after every step, at the default stream
-   rates and at a lean set, and - as the co-simulation runs it - every 6 steps
-   (20 Hz) with the rates the onboard mission requests. The time inside tick()+poll()
+   rates and at a lean set, and - as the co-simulation runs it - every
+   AIRFRAME_STEPS_PER_TICK steps with the rates the onboard mission requests. The time inside tick()+poll()
    is reported per simulated second and per tick; totals as real-time factors
    (fastest of --repeats interleaved runs: the machine is shared).
 Wall time is measured with time.perf_counter (benchmarks only; never in logic).
@@ -25,6 +25,7 @@ import time
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from cosim.cosim import AIRFRAME_STEPS_PER_TICK
 from cosim.geo import GeoOrigin
 from cosim.onboard.link import Link
 from cosim.onboard.transport import memory_pipe
@@ -89,8 +90,8 @@ def _fly(sim_seconds: float, rates_hz: dict | None, with_mavlink: bool,
 def bench_tick(sim_seconds: float, repeats: int) -> dict:
     """Each variant `repeats` times, interleaved; the fastest run of each (the machine is shared)."""
     variants = {"vehicle_only": (None, False, 2), "default_rates": (None, True, 2),
-                "lean_rates": (LEAN_RATES_HZ, True, 2), "vehicle_only_20hz": (None, False, 6),
-                "mission_rates_20hz": (_mission_rates(), True, 6)}
+                "lean_rates": (LEAN_RATES_HZ, True, 2), "vehicle_only_cosim_tick": (None, False, AIRFRAME_STEPS_PER_TICK),
+                "mission_rates_cosim_tick": (_mission_rates(), True, AIRFRAME_STEPS_PER_TICK)}
     best: dict[str, tuple] = {}
     for _ in range(repeats):
         for name, (rates, with_mav, steps) in variants.items():
@@ -98,17 +99,17 @@ def bench_tick(sim_seconds: float, repeats: int) -> dict:
             if name not in best or run[0] < best[name][0]:
                 best[name] = run
     out = {"sim_seconds": sim_seconds, "repeats": repeats}
-    for name in ("vehicle_only", "vehicle_only_20hz"):
+    for name in ("vehicle_only", "vehicle_only_cosim_tick"):
         wall, _, ticks, _ = best[name]
         out[name] = {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1), "ticks": ticks}
-    for name in ("default_rates", "lean_rates", "mission_rates_20hz"):
+    for name in ("default_rates", "lean_rates", "mission_rates_cosim_tick"):
         wall, inside, ticks, n = best[name]
         out[name] = {"wall_s": round(wall, 3), "realtime_factor": round(sim_seconds / wall, 1), "ticks": ticks,
                      "messages_per_sim_s": round(n / sim_seconds, 1),
                      "mavlink_ms_per_sim_s": round(inside / sim_seconds * 1e3, 3),
                      "mavlink_us_per_tick": round(inside / ticks * 1e6, 2)}
     out["lean_rates"]["rates_hz"] = LEAN_RATES_HZ
-    out["mission_rates_20hz"]["rates_hz"] = _mission_rates()
+    out["mission_rates_cosim_tick"]["rates_hz"] = _mission_rates()
     return out
 
 
