@@ -9,6 +9,10 @@ the wind speed at 20 ft, W20 = 15 / 30 / 45 kt for light / moderate / severe
 (MIL-F-8785C, fig. 10 and sec. 3.7.2.1); above 2000 ft by the
 probability-of-exceedance index (JSBSim's `milspec/severity`, 3 / 4 / 6 for
 the same levels); JSBSim blends the two in between.
+
+Known limit: JSBSim picks the regime by altitude above sea level (FGWinds::Run
+calls Turbulence(in.AltitudeASL)), not above ground, so at a site 400 m up an
+80 m flight (1575 ft ASL) is in the blend and stronger than the low-altitude law.
 """
 
 from __future__ import annotations
