@@ -43,10 +43,12 @@ def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
     filled = int(width * done / total)
     elapsed = time.monotonic() - started
     eta = elapsed / done * (total - done) if done else 0.0
-    stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
-                 f"{elapsed:5.0f} s elapsed, ~{eta:4.0f} s left")
-    if done == total:
-        stream.write("\n")
+    line = (f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs, "
+            f"{elapsed:5.0f} s elapsed, ~{eta:4.0f} s left")
+    if stream.isatty():
+        stream.write("\r" + line + ("\n" if done == total else ""))
+    elif done == total or done % max(1, total // 10) == 0:
+        stream.write(line + "\n")  # a log file gets a line every tenth, not a redraw per run
     stream.flush()
 
 

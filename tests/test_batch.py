@@ -23,6 +23,28 @@ def test_batch_runs_seeds_in_parallel_and_aggregates(tmp_path):
     # Each run is the same run `cosim run` would make with that seed.
     run = json.loads((tmp_path / "b" / "run_00005" / "summary.json").read_text())
     assert run["seed"] == 5
+    # A batch buffers its runs' CSV logs; when the run is over they are all there.
+    packets = (tmp_path / "b" / "run_00005" / "packets.csv").read_text().splitlines()
+    assert len(packets) - 1 == run["frames"]["kept"] > 0
+    assert not (tmp_path / "b" / "run_00005" / "flight.tlog").exists()
+
+
+def test_progress_redraws_on_a_terminal_and_writes_tenths_to_a_log():
+    import io
+
+    from cosim.batch import _progress
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    log, tty = io.StringIO(), Tty()
+    for done in range(1, 21):
+        _progress(done, 20, 0.0, log)
+        _progress(done, 20, 0.0, tty)
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("[" + "#" * 30 + "] 20/20 runs") and "\r" not in log.getvalue()
+    assert tty.getvalue().count("\r") == 20 and tty.getvalue().endswith("\n")
 
 
 def _summary(seed, evt, final, terminated="converged", kept=True):
