@@ -98,6 +98,17 @@ def _mean_or_none(values):
     return float(np.mean(values)) if values else None
 
 
+def _write_batch(summaries: list[dict], scenario: Scenario, out_dir: Path, started: float, jobs: int,
+                 interrupted: bool = False) -> dict:
+    batch = aggregate(summaries, scenario)
+    batch["wall_time_s"] = round(time.monotonic() - started, 2)
+    batch["jobs"] = jobs
+    if interrupted:
+        batch["interrupted"] = True  # `runs` says how many of the asked-for seeds finished
+    (out_dir / "batch.json").write_text(json.dumps(batch, indent=1) + "\n")
+    return batch
+
+
 def run_batch(scenario_path: str, out_dir: Path, runs: int, jobs: int, overrides: tuple[str, ...] = (),
               seed0: int | None = None, full_logs: bool = False, progress: bool = True) -> dict:
     scenario = load_scenario(scenario_path, overrides)
@@ -113,15 +124,18 @@ def run_batch(scenario_path: str, out_dir: Path, runs: int, jobs: int, overrides
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     # 'spawn' keeps each worker's JSBSim instance and generators independent of the parent.
-    with mp.get_context("spawn").Pool(processes=max(1, jobs)) as pool:
-        for summary in pool.imap(_run_one, work, chunksize=1):
-            summaries.append(summary)
-            if progress:
-                _progress(len(summaries), runs, started)
-    batch = aggregate(summaries, scenario)
-    batch["wall_time_s"] = round(time.monotonic() - started, 2)
-    batch["jobs"] = jobs
-    (out_dir / "batch.json").write_text(json.dumps(batch, indent=1) + "\n")
+    try:
+        with mp.get_context("spawn").Pool(processes=max(1, jobs)) as pool:
+            for summary in pool.imap(_run_one, work, chunksize=1):
+                summaries.append(summary)
+                if progress:
+                    _progress(len(summaries), runs, started)
+    except KeyboardInterrupt:
+        # An hour of runs is not thrown away: the runs finished so far are aggregated.
+        if summaries:
+            _write_batch(summaries, scenario, out_dir, started, jobs, interrupted=True)
+        raise
+    batch = _write_batch(summaries, scenario, out_dir, started, jobs)
     from cosim.report import plot_batch
 
     plot_batch(batch, [Path(j.out_dir) for j in work], out_dir)

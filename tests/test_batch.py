@@ -29,6 +29,24 @@ def test_batch_runs_seeds_in_parallel_and_aggregates(tmp_path):
     assert not (tmp_path / "b" / "run_00005" / "flight.tlog").exists()
 
 
+def test_an_interrupted_batch_keeps_the_runs_it_finished(tmp_path, monkeypatch):
+    """Ctrl-C after two runs: batch.json holds those two, marked interrupted, and the
+    interrupt still reaches the caller (the CLI reports it and exits 130)."""
+    import cosim.batch as batch_mod
+
+    def interrupt_after_two(done, total, started, stream=None):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(batch_mod, "_progress", interrupt_after_two)
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(str(p), tmp_path / "b", runs=4, jobs=1, overrides=("budget.search_s=120",), progress=True)
+    on_disk = json.loads((tmp_path / "b" / "batch.json").read_text())
+    assert on_disk["interrupted"] is True and on_disk["runs"] == 2 and on_disk["seeds"] == [4, 5]
+
+
 def test_progress_redraws_on_a_terminal_and_writes_tenths_to_a_log():
     import io
 
