@@ -366,3 +366,37 @@ def test_motor_obeys_the_three_constant_model_and_efficiencies_are_physical(af):
     p_elec = s.motor_current_a * s.motor_voltage_v
     p_thrust = s.thrust_n * s.airspeed_mps
     assert 0.3 < p_thrust / p_elec < 0.8  # motor x propeller efficiency of a small electric drive
+
+
+@pytest.mark.parametrize("up_m", [20.0, 80.0, 250.0])
+def test_the_atmosphere_is_the_real_one_above_the_site(up_m):
+    """JSBSim flies with its sea level at the site's ground; the state still reports the
+    real altitude, and pressure, temperature and density are the ISA's there."""
+    from cosim.sim.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
+
+    af = Airframe(ORIGIN)
+    s = af.reset(-300.0, 700.0, up_m, 30.0, CRUISE)
+    assert s.alt_m == pytest.approx(ORIGIN.alt_m + up_m, abs=1e-6) and s.up_m == pytest.approx(up_m, abs=1e-6)
+    assert (s.east_m, s.north_m) == pytest.approx((-300.0, 700.0), abs=1e-3)
+    assert s.pressure_pa == pytest.approx(isa_pressure_pa(s.alt_m), abs=0.5)
+    assert s.temperature_k == pytest.approx(isa_temperature_k(s.alt_m), abs=1e-3)
+    assert s.air_density_kgpm3 == pytest.approx(s.pressure_pa / (R_AIR * s.temperature_k), rel=1e-4)
+
+
+def test_turbulence_follows_the_height_above_the_ground_not_the_sea():
+    """The Dryden model's low-altitude law (sigma_w = 0.1 W20) at 80 m above a 400 m site,
+    as at sea level: JSBSim picks the law by its altitude, which is now above the ground."""
+    from cosim.sim.vehicle import Vehicle
+
+    sigmas = []
+    for site_m in (0.0, 400.0):
+        v = Vehicle(GeoOrigin(46.5, 6.6, site_m), start=(0.0, 0.0, 80.0, 0.0), wind_speed_mps=12.0,
+                    wind_from_deg=0.0, turbulence="moderate", seed=3)
+        w = []
+        for _ in range(120 * 120 // 6):
+            v.step(6)
+            w.append(v.airframe.fdm["atmosphere/turb-down-fps"] * 0.3048)
+        sigmas.append(float(np.std(w)))
+    w20_mps = 30.0 * 0.514444  # moderate
+    assert sigmas[1] == pytest.approx(sigmas[0], rel=0.05)
+    assert sigmas[1] == pytest.approx(0.1 * w20_mps, rel=0.25)

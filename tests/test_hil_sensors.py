@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from cosim.bridges import geomag
-from cosim.bridges.sensors import (SensorConfig, SensorSuite, earth_yaw_rate_radps, field_body, isa_pressure_pa,
-                                   pressure_altitude_m, quaternion_from_euler, rotation_body_to_ned,
-                                   specific_force_at_rest)
+from cosim.bridges.sensors import (SensorConfig, SensorSuite, earth_yaw_rate_radps, field_body,
+                                   quaternion_from_euler, rotation_body_to_ned, specific_force_at_rest)
+from cosim.sim.atmosphere import isa_pressure_pa, pressure_altitude_m
 from cosim.bridges.world import rest_state
 from cosim.geo import GeoOrigin
 from cosim.sim.airframe import Airframe, Controls

@@ -23,15 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cosim.bridges import geomag
-
-G0_MPS2 = 9.80665  # standard gravity
-# ISA troposphere (ICAO Doc 7488): sea-level pressure/temperature, lapse rate, gas constant.
-P0_PA = 101325.0
-T0_K = 288.15
-LAPSE_KPM = 0.0065
-R_AIR = 287.05287
-EARTH_RADIUS_GEOPOTENTIAL_M = 6356766.0  # the ISA's geopotential-altitude radius
-_ISA_EXP = R_AIR * LAPSE_KPM / G0_MPS2  # 0.190263
+from cosim.sim.atmosphere import G0_MPS2, pressure_altitude_m
 
 
 # --- pure physics -------------------------------------------------------------------------
@@ -57,28 +49,6 @@ def quaternion_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> 
             sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy,
             cr * cp * sy - sr * sp * cy)
-
-
-def isa_pressure_pa(alt_msl_m: float) -> float:
-    """ISA static pressure at a geometric altitude above mean sea level (troposphere, < 11 km)."""
-    h = EARTH_RADIUS_GEOPOTENTIAL_M * alt_msl_m / (EARTH_RADIUS_GEOPOTENTIAL_M + alt_msl_m)  # geopotential
-    return P0_PA * (1.0 - LAPSE_KPM * h / T0_K) ** (1.0 / _ISA_EXP)
-
-
-def isa_temperature_k(alt_msl_m: float) -> float:
-    h = EARTH_RADIUS_GEOPOTENTIAL_M * alt_msl_m / (EARTH_RADIUS_GEOPOTENTIAL_M + alt_msl_m)
-    return T0_K - LAPSE_KPM * h
-
-
-def pressure_altitude_m(pressure_pa: float) -> float:
-    """Geometric altitude (m above MSL) at which the ISA has `pressure_pa`: inverse of isa_pressure_pa.
-
-    H = T0/L * (1 - (p/p0)^(R L / g0)) is geopotential (the barometric formula);
-    h = r0 H / (r0 - H) converts to geometric (3.6 cm at 480 m, so it matters for
-    nothing here, but it keeps the round trip exact).
-    """
-    hp = T0_K / LAPSE_KPM * (1.0 - (pressure_pa / P0_PA) ** _ISA_EXP)
-    return EARTH_RADIUS_GEOPOTENTIAL_M * hp / (EARTH_RADIUS_GEOPOTENTIAL_M - hp)
 
 
 def differential_pressure_pa(air_density_kgpm3: float, airspeed_mps: float) -> float:

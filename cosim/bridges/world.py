@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass
 
 from cosim.bridges.mapping import SAFE, Demand
-from cosim.bridges.sensors import isa_pressure_pa, isa_temperature_k, R_AIR
+from cosim.sim.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
 from cosim.geo import GeoOrigin
 
 

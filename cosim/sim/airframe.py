@@ -21,6 +21,12 @@ Design points (see docs/interfaces.md for the contract):
 - Motor power: JSBSim's brushless motor applies maxvolts * throttle to the
   windings; an ESC applies duty * supply voltage, so the wrapper writes
   throttle * supply / maxvolts (the battery's sag slows the propeller).
+- Datum: JSBSim flies with its sea level at the site's ground (origin.alt_m lower
+  than the real world), because its Dryden turbulence picks the MIL-F-8785C law by
+  altitude above sea level: at a 400 m site, 80 m above the ground would be in the
+  1000-2000 ft blend instead of the low-altitude law. Its atmosphere is set to read
+  as the real one above the site (atmosphere.lowered_datum_atmosphere); the state
+  reports real altitudes.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ import numpy as np
 from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin, ecef_to_geodetic, geodetic_to_ecef
-from cosim.sim.atmosphere import GustProfile, turbulence_settings, wind_ned_mps
+from cosim.sim.atmosphere import GustProfile, lowered_datum_atmosphere, turbulence_settings, wind_ned_mps
 
 if TYPE_CHECKING:
     from cosim.sim.trim import TrimPoint
@@ -156,6 +162,8 @@ _WRITTEN = (
     "atmosphere/turbulence/milspec/severity",
     "atmosphere/randomseed",
     "simulation/randomseed",
+    "atmosphere/P-sl-psf",
+    "atmosphere/delta-T",
 )
 
 # Properties the state reads (a KeyError at load if one is missing).
@@ -207,18 +215,22 @@ _new_object = object.__new__
 _STATE_SETTERS = tuple(getattr(AirframeState, f.name).__set__ for f in fields(AirframeState))
 
 
-def ecef_to_en(origin: GeoOrigin) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+def ecef_to_en(origin: GeoOrigin, datum_m: float = 0.0) -> tuple[tuple[float, float, float], tuple[float, ...]]:
     """(x0, R) with east, north = R (ecef - x0): the origin's ECEF point (m) and the six
     coefficients of the east and north rows, as plain floats for the per-step reads.
 
     JSBSim reports ECEF (WGS-84, as geo.py); R is recovered through geo.py's public
-    conversions, column by column (the map is linear in the ECEF offset)."""
-    x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m), float)
+    conversions, column by column (the map is linear in the ECEF offset). datum_m:
+    JSBSim's points sit that far below the real ones (the airframe's lowered datum);
+    R maps them back to the real point above, so distances are not shrunk by
+    datum / earth radius."""
+    x0 = np.array(geodetic_to_ecef(origin.lat_deg, origin.lon_deg, origin.alt_m - datum_m), float)
     cols = []
     for k in range(3):
         d = np.zeros(3)
         d[k] = 1000.0
-        cols.append(np.array(origin.to_enu(*ecef_to_geodetic(*(x0 + d)))) / 1000.0)
+        lat, lon, alt = ecef_to_geodetic(*(x0 + d))
+        cols.append(np.array(origin.to_enu(lat, lon, alt + datum_m)) / 1000.0)
     r_enu = np.array(cols).T  # (3, 3): ENU = R @ (ecef - x0)
     return tuple(float(v) for v in x0), tuple(float(v) for v in r_enu[:2].ravel())
 
@@ -247,8 +259,10 @@ class Airframe:
         self._xml_key = str(xml.resolve())
         self._aircraft_dir = aircraft_dir.resolve()
         self._new_fdm()
-        self._x0, self._r_en = ecef_to_en(origin)
-        self._ground_alt_m = float(origin.alt_m)
+        self._datum_m = float(origin.alt_m)  # JSBSim's sea level, m above the real one
+        self._x0, self._r_en = ecef_to_en(origin, self._datum_m)
+        p_sl_pa, bias_k = lowered_datum_atmosphere(self._datum_m)
+        self._p_sl_psf, self._dt_rankine = p_sl_pa / PSF_PA, bias_k * 1.8
         self._supply_v = MOTOR_MAX_VOLTS
         self._controls: Controls | None = None
         self._duty = 0.0  # saturated throttle last written (ESC duty)
@@ -388,6 +402,12 @@ class Airframe:
             run()
 
     @property
+    def ecef_to_en_coefficients(self) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+        """(x0, R) of `ecef_to_en` for JSBSim's lowered datum: east, north = R (ecef - x0);
+        up is JSBSim's altitude itself (its sea level is the site's ground)."""
+        return self._x0, self._r_en
+
+    @property
     def t_s(self) -> float:
         """Simulated time since reset, s."""
         return self._fdm.get_sim_time() - self._t0_s
@@ -410,8 +430,8 @@ class Airframe:
         i_supply = (v_w * i_w / supply) if supply > 0.0 else 0.0
         values = (
             self._fdm.get_sim_time() - self._t0_s,
-            lat, lon, alt,
-            r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, alt - self._ground_alt_m,
+            lat, lon, alt + self._datum_m,
+            r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, alt,
             (vn * FT_M, ve * FT_M, vd * FT_M),
             phi, theta, psi % _TWO_PI,
             p, q, r,
@@ -499,6 +519,9 @@ class Airframe:
         n["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"].set_double_value(w20_fps)
         n["atmosphere/turbulence/milspec/severity"].set_double_value(float(severity))
         n["atmosphere/turb-type"].set_double_value(float(ttype))
+        # reset_to_initial_conditions() restores the standard atmosphere: set the datum's again.
+        n["atmosphere/P-sl-psf"].set_double_value(self._p_sl_psf)
+        n["atmosphere/delta-T"].set_double_value(self._dt_rankine)
 
     def _set_ic(self, lat, lon, alt_m, psi_rad, airspeed_mps, alpha_rad) -> None:
         """Initial state: level, wings level, zero sideslip, at airspeed through the mean wind.
@@ -510,10 +533,10 @@ class Airframe:
         n = self._nodes
         wn, we, _ = self._wind
         w_mps = math.hypot(wn, we)
-        n["ic/terrain-elevation-ft"].set_double_value(self.origin.alt_m / FT_M)
+        n["ic/terrain-elevation-ft"].set_double_value(0.0)  # the site's ground is JSBSim's sea level
         n["ic/lat-geod-deg"].set_double_value(lat)
         n["ic/long-gc-deg"].set_double_value(lon)
-        n["ic/h-sl-ft"].set_double_value(alt_m / FT_M)
+        n["ic/h-sl-ft"].set_double_value((alt_m - self._datum_m) / FT_M)
         n["ic/vw-mag-fps"].set_double_value(w_mps / FT_M)
         n["ic/vw-dir-deg"].set_double_value(math.degrees(math.atan2(we, wn)) if w_mps > 0.0 else 0.0)
         n["ic/phi-rad"].set_double_value(0.0)

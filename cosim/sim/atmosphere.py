@@ -24,6 +24,14 @@ from cosim.errors import UserError
 
 KT_MPS = 0.514444444
 FT_M = 0.3048
+G0_MPS2 = 9.80665  # standard gravity
+# ISA troposphere (ICAO Doc 7488): sea-level pressure/temperature, lapse rate, gas constant.
+P0_PA = 101325.0
+T0_K = 288.15
+LAPSE_KPM = 0.0065
+R_AIR = 287.05287
+EARTH_RADIUS_GEOPOTENTIAL_M = 6356766.0  # the ISA's geopotential-altitude radius
+_ISA_EXP = R_AIR * LAPSE_KPM / G0_MPS2  # 0.190263
 TURB_TYPE_MILSPEC = 3  # JSBSim ttMilspec: Dryden spectra, MIL-F-8785C
 
 # level -> (W20 kt, probability-of-exceedance index)
@@ -101,3 +109,41 @@ class GustProfile:
 
     def ned_mps(self, t_s: float) -> tuple[float, float, float]:
         return wind_ned_mps(self.speed_mps(t_s), self.from_deg)
+
+
+def geopotential_m(alt_msl_m: float) -> float:
+    """Geopotential altitude of a geometric altitude above mean sea level."""
+    return EARTH_RADIUS_GEOPOTENTIAL_M * alt_msl_m / (EARTH_RADIUS_GEOPOTENTIAL_M + alt_msl_m)
+
+
+def isa_pressure_pa(alt_msl_m: float) -> float:
+    """ISA static pressure at a geometric altitude above mean sea level (troposphere, < 11 km)."""
+    return P0_PA * (1.0 - LAPSE_KPM * geopotential_m(alt_msl_m) / T0_K) ** (1.0 / _ISA_EXP)
+
+
+def isa_temperature_k(alt_msl_m: float) -> float:
+    return T0_K - LAPSE_KPM * geopotential_m(alt_msl_m)
+
+
+def pressure_altitude_m(pressure_pa: float) -> float:
+    """Geometric altitude (m above MSL) at which the ISA has `pressure_pa`: inverse of isa_pressure_pa.
+
+    H = T0/L * (1 - (p/p0)^(R L / g0)) is geopotential (the barometric formula);
+    h = r0 H / (r0 - H) converts to geometric (3.6 cm at 480 m, so it matters for
+    nothing here, but it keeps the round trip exact).
+    """
+    hp = T0_K / LAPSE_KPM * (1.0 - (pressure_pa / P0_PA) ** _ISA_EXP)
+    return EARTH_RADIUS_GEOPOTENTIAL_M * hp / (EARTH_RADIUS_GEOPOTENTIAL_M - hp)
+
+
+def lowered_datum_atmosphere(datum_m: float) -> tuple[float, float]:
+    """(sea-level pressure Pa, temperature bias K) that make JSBSim's atmosphere, with its
+    sea level put `datum_m` above the real one, read as the real ISA above that height.
+
+    The airframe flies JSBSim with sea level at the site's ground (see airframe.py:
+    JSBSim's Dryden model picks its law by altitude above sea level). JSBSim lapses
+    pressure with the biased temperature, so the real ISA's pressure and temperature at
+    the datum, as its sea-level values, reproduce it at every height (measured: within
+    0.3 Pa and 1e-4 K from 0 to 200 m above a 400 m site).
+    """
+    return isa_pressure_pa(datum_m), isa_temperature_k(datum_m) - T0_K

@@ -49,13 +49,13 @@ _BINDINGS = ("_fdm", "_nodes", "_run", "_set_ail", "_set_elev", "_set_thr", "_ge
              "_controls", "_duty", "_supply_v", "_wind", "_turb")
 
 # Trim cache shared by all Airframe instances of one model file:
-# (model xml path, airspeed mm/s, altitude dm) -> TrimPoint.
+# (model xml path, airspeed mm/s, altitude dm, JSBSim's datum dm) -> TrimPoint.
 _TRIM_CACHE: dict[tuple[str, int, int], TrimPoint] = {}
 
 
 def trim_point(airframe: Airframe, airspeed_mps: float, alt_m: float) -> TrimPoint:
     """Level-flight trim of `airframe`'s model at true airspeed and altitude (cached)."""
-    key = (airframe._xml_key, round(airspeed_mps * 1000), round(alt_m * 10))
+    key = (airframe._xml_key, round(airspeed_mps * 1000), round(alt_m * 10), round(airframe._datum_m * 10))
     tp = _TRIM_CACHE.get(key)
     if tp is None:
         tp = _solve_trim(airframe, airspeed_mps, alt_m)

@@ -25,7 +25,7 @@ from pathlib import Path
 from cosim.checks import finite
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState, ecef_to_en
+from cosim.sim.airframe import FT_M, LBF_N, MOTOR_MAX_VOLTS, SLUG_KG, Airframe, AirframeState
 from cosim.sim.autopilot import Autopilot, AutopilotParams, Mode
 from cosim.sim.battery import Battery
 
@@ -52,15 +52,14 @@ class _NavReader:
     ECEF -> ENU through geo.py, ESC power balance for the supply current).
     """
 
-    def __init__(self, airframe: Airframe, origin: GeoOrigin):
+    def __init__(self, airframe: Airframe):
         pm = airframe.fdm.get_property_manager()
         nodes = [pm.get_node(name, False) for name in _NAV_PROPERTIES]
         missing = [n for n, node in zip(_NAV_PROPERTIES, nodes) if node is None]
         if missing:
             raise UserError(f"aircraft {airframe.model!r}: JSBSim has no property {', '.join(missing)}")
         self._getters = tuple(node.get_double_value for node in nodes)
-        self._x0, self._r = ecef_to_en(origin)  # the airframe's own ENU conversion
-        self._ground_alt_m = origin.alt_m
+        self._x0, self._r = airframe.ecef_to_en_coefficients  # the airframe's own ENU conversion
 
     def read(self, supply_v: float) -> tuple:
         """(east, north, up, vel_e, vel_n, climb, yaw, roll, pitch, p, q, airspeed, accel_x, current_a).
@@ -72,7 +71,7 @@ class _NavReader:
         dx, dy, dz = ex * FT_M - x0, ey * FT_M - y0, ez * FT_M - z0
         r00, r01, r02, r10, r11, r12 = self._r
         current_a = thr * MOTOR_MAX_VOLTS * i_w / supply_v if supply_v > 0.0 else 0.0
-        return (r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, h_ft * FT_M - self._ground_alt_m,
+        return (r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz, h_ft * FT_M,
                 ve * FT_M, vn * FT_M, -vd * FT_M, psi % (2.0 * math.pi), phi, theta, p, q, vt * FT_M,
                 fx * LBF_N / (m_slug * SLUG_KG), current_a)
 
@@ -135,7 +134,7 @@ class Vehicle:
         self._phase = 0                 # airframe steps since the last autopilot tick
         self._steps = 0
         self._state_steps = 0           # step count the cached state belongs to
-        self._nav = _NavReader(self.airframe, origin)
+        self._nav = _NavReader(self.airframe)
         self._nav_last, self._nav_steps = None, -1  # the autopilot's last read and its step count
         self._af_state = self.airframe.state
         self.controls = self.autopilot.update(self._af_state, self._dt_ap_s)
