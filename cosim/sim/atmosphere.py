@@ -10,9 +10,11 @@ the wind speed at 20 ft, W20 = 15 / 30 / 45 kt for light / moderate / severe
 probability-of-exceedance index (JSBSim's `milspec/severity`, 3 / 4 / 6 for
 the same levels); JSBSim blends the two in between.
 
-Known limit: JSBSim picks the regime by altitude above sea level (FGWinds::Run
-calls Turbulence(in.AltitudeASL)), not above ground, so at a site 400 m up an
-80 m flight (1575 ft ASL) is in the blend and stronger than the low-altitude law.
+JSBSim picks the regime by its altitude above sea level (FGWinds::Run calls
+Turbulence(in.AltitudeASL)), not above the ground; the airframe therefore puts
+JSBSim's sea level at the site's ground (airframe.py, "Datum"), with the
+atmosphere of `lowered_datum_atmosphere`, so a flight 80 m above a 400 m site gets
+the low-altitude law, as at sea level.
 """
 
 from __future__ import annotations
