@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.onboard.frames import Frame
-from cosim.onboard.link import Link
+from cosim.frames import Frame
+from cosim.onboard.mavlink.link import Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
-from cosim.onboard.planner import Area, PlannerParams
-from cosim.onboard.tlog import TlogWriter
-from cosim.onboard.transport import memory_pipe
+from cosim.onboard.locate.planner import Area, PlannerParams
+from cosim.onboard.mavlink.tlog import TlogWriter
+from cosim.onboard.mavlink.transport import memory_pipe
 from cosim.scenario import Scenario
 from cosim.world import World
 

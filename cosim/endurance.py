@@ -23,12 +23,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cosim.onboard.area import Area
+from cosim.onboard.locate.area import Area
 from cosim.onboard.energy import leg, leg_energy_wh, wind_to_en
-from cosim.onboard.scan import scan_waypoints
+from cosim.onboard.locate.scan import scan_waypoints
 from cosim.scenario import Scenario
-from cosim.sim.flight_card import fly, make_vehicle
-from cosim.sim.modes import Mode
+from cosim.sim.flight.flight_card import fly, make_vehicle
+from cosim.sim.flight.modes import Mode
 
 SETTLE_S = 30.0
 MEASURE_S = 60.0

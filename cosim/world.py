@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from cosim.onboard.frames import Frame
+from cosim.frames import Frame
 from cosim.scenario import Scenario
-from cosim.sim.emitters import EmitterSpec, build_emitters
-from cosim.sim.mavlink_vehicle import MavlinkVehicle
-from cosim.sim.radio import ChannelParams, EmpiricalChannel, LogDistanceChannel
-from cosim.sim.sniffer_sim import SimulatedSniffer
-from cosim.sim.vehicle import Vehicle
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters
+from cosim.sim.mavlink.endpoint import MavlinkVehicle
+from cosim.sim.radio.channel import ChannelParams, EmpiricalChannel, LogDistanceChannel
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer
+from cosim.sim.flight.vehicle import Vehicle
 
 
 def emitter_specs(scenario: Scenario) -> list[EmitterSpec]:

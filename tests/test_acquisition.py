@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from cosim.onboard import acquisition as acq
-from cosim.onboard.gp import GaussianProcess, Hyper
+from cosim.onboard.locate import acquisition as acq
+from cosim.onboard.locate.gp import GaussianProcess, Hyper
 
 
 def test_ei_equals_monte_carlo_expectation():

@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-import cosim.sim.airframe as airframe_mod
+import cosim.sim.flight.airframe as airframe_mod
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.sim.airframe import Airframe, Controls
+from cosim.sim.flight.airframe import Airframe
+from cosim.sim.flight.controls import MOTOR_MAX_VOLTS, Controls
 
 ORIGIN = GeoOrigin(46.52, 6.56, 400.0)
 CRUISE = 15.8
@@ -228,7 +229,7 @@ def test_lower_supply_voltage_slows_the_propeller(af):
     _, c = trimmed(af)
     af.set_supply_voltage(10.5)
     sagged = fly(af, c, 2.0)
-    af.set_supply_voltage(airframe_mod.MOTOR_MAX_VOLTS)
+    af.set_supply_voltage(MOTOR_MAX_VOLTS)
     assert sagged.motor_rpm < full.motor_rpm - 500.0
     assert sagged.motor_voltage_v == 10.5
 
@@ -253,6 +254,20 @@ def test_two_airframes_fly_identically():
     a.step(c, 600)
     b.step(c, 600)
     assert a.state == b.state
+
+
+def test_a_trim_is_not_reused_at_another_site(monkeypatch):
+    # The trim solve flies at the site (gravity varies with latitude): one solved in the
+    # tropics must not be handed to a flight in the Alps, or a run depends on what the
+    # process flew before it.
+    from cosim.sim.flight import trim as trim_mod
+
+    alps = Airframe(ORIGIN)
+    monkeypatch.setattr(trim_mod, "_TRIM_CACHE", {})
+    fresh = alps.trim_point(15.8, ORIGIN.alt_m + 80.0)
+    monkeypatch.setattr(trim_mod, "_TRIM_CACHE", {})
+    Airframe(GeoOrigin(5.0, 6.56, 400.0)).trim_point(15.8, ORIGIN.alt_m + 80.0)
+    assert alps.trim_point(15.8, ORIGIN.alt_m + 80.0) == fresh
 
 
 def test_nothing_written_in_the_cwd(tmp_path, monkeypatch):
@@ -355,7 +370,7 @@ def test_supply_voltage_scales_the_saturated_duty(af):
     assert af.fdm["fcs/throttle-cmd-norm"] == pytest.approx(11.34 / 12.6)
     af.set_supply_voltage(-2.0)  # a collapsed pack delivers nothing
     assert af.fdm["fcs/throttle-cmd-norm"] == 0.0
-    af.set_supply_voltage(airframe_mod.MOTOR_MAX_VOLTS)
+    af.set_supply_voltage(MOTOR_MAX_VOLTS)
 
 
 def test_motor_obeys_the_three_constant_model_and_efficiencies_are_physical(af):
@@ -372,7 +387,7 @@ def test_motor_obeys_the_three_constant_model_and_efficiencies_are_physical(af):
 def test_the_atmosphere_is_the_real_one_above_the_site(up_m):
     """JSBSim flies with its sea level at the site's ground; the state still reports the
     real altitude, and pressure, temperature and density are the ISA's there."""
-    from cosim.sim.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
+    from cosim.sim.flight.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
 
     af = Airframe(ORIGIN)
     s = af.reset(-300.0, 700.0, up_m, 30.0, CRUISE)
@@ -386,7 +401,7 @@ def test_the_atmosphere_is_the_real_one_above_the_site(up_m):
 def test_turbulence_follows_the_height_above_the_ground_not_the_sea():
     """The Dryden model's low-altitude law (sigma_w = 0.1 W20) at 80 m above a 400 m site,
     as at sea level: JSBSim picks the law by its altitude, which is now above the ground."""
-    from cosim.sim.vehicle import Vehicle
+    from cosim.sim.flight.vehicle import Vehicle
 
     sigmas = []
     for site_m in (0.0, 400.0):

@@ -265,7 +265,7 @@ def test_pwm_mapping_reaches_the_airframe_with_the_right_sign():
     m = default_mapping("ardupilot")
     d = m.demand([1300, 1700, 2000] + [1500] * 13)
     assert (d.left_elevon, d.right_elevon, d.throttle) == pytest.approx((-0.4, 0.4, 1.0))
-    from cosim.sim.airframe import Controls
+    from cosim.sim.flight.controls import Controls
     c = Controls.from_elevons(d.left_elevon, d.right_elevon, d.throttle)
     assert c.roll == pytest.approx(0.4) and c.pitch == pytest.approx(0.0)
     assert m.demand([1500, 1500, 0] + [1500] * 13) is None
@@ -281,7 +281,7 @@ def _free_udp_port() -> int:
 
 
 def test_cosim_hil_ardupilot_writes_a_run_folder_and_reports_a_silent_sitl(tmp_path):
-    from cosim.cli import main as cosim_main
+    from cosim.app.cli import main as cosim_main
 
     port = _free_udp_port()
     out = tmp_path / "run"
@@ -314,7 +314,7 @@ def test_cosim_hil_ardupilot_writes_a_run_folder_and_reports_a_silent_sitl(tmp_p
 
 
 def test_cosim_hil_bad_mapping_is_a_user_error(tmp_path):
-    from cosim.cli import main as cosim_main
+    from cosim.app.cli import main as cosim_main
 
     bad = tmp_path / "map.yaml"
     bad.write_text("input: pwm\noutputs:\n  left_elevon: {channel: 1}\n  right_elevon: {channel: 1}\n"
@@ -352,7 +352,7 @@ class _FakeLink:
 
 
 def test_mission_frames_come_from_the_true_track_on_the_vehicle_clock():
-    from cosim.bridges.hil_mission import TrueTrackFrames
+    from cosim.app.hil_mission import TrueTrackFrames
     from cosim.bridges.mapping import Demand
 
     sc = load_scenario(SCENARIO, CALM + ["devices.0.position=[100, 900]", "devices.0.probe.dt_s=0.5",
@@ -383,7 +383,7 @@ def test_mission_frames_come_from_the_true_track_on_the_vehicle_clock():
 
 
 def test_mission_hook_reports_an_autopilot_that_never_answers(tmp_path):
-    from cosim.bridges.hil_mission import HilMission
+    from cosim.app.hil_mission import HilMission
 
     sc = load_scenario(SCENARIO, CALM)
     world = world_from_scenario(sc, airborne=True)

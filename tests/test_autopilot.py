@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
-from cosim.sim import flight_card as fc
-from cosim.sim.autopilot import Autopilot, AutopilotParams, Mode
+from cosim.sim.flight import flight_card as fc
+from cosim.sim.flight.autopilot import Autopilot, AutopilotParams, Mode
 
 UP = fc.CARD_UP_M
 

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from cosim.batch import aggregate, run_batch
+from cosim.app.batch import aggregate, run_batch
 from cosim.scenario import load_scenario
 from tests.test_cosim import SMALL
 
@@ -32,7 +32,7 @@ def test_batch_runs_seeds_in_parallel_and_aggregates(tmp_path):
 def test_an_interrupted_batch_keeps_the_runs_it_finished(tmp_path, monkeypatch):
     """Ctrl-C after two runs: batch.json holds those two, marked interrupted, and the
     interrupt still reaches the caller (the CLI reports it and exits 130)."""
-    import cosim.batch as batch_mod
+    import cosim.app.batch as batch_mod
 
     def interrupt_after_two(done, total, started, stream=None):
         if done == 2:
@@ -50,7 +50,7 @@ def test_an_interrupted_batch_keeps_the_runs_it_finished(tmp_path, monkeypatch):
 def test_progress_redraws_on_a_terminal_and_writes_tenths_to_a_log():
     import io
 
-    from cosim.batch import _progress
+    from cosim.app.batch import _progress
 
     class Tty(io.StringIO):
         def isatty(self):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
-from cosim.sim.battery import (
+from cosim.sim.flight.battery import (
     CUTOFF_V_PER_CELL,
     UINT16_MAX,
     Battery,

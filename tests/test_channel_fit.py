@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.channel_fit import empirical_variogram, exponential_variogram, fit_channel, fit_path_loss, fit_variogram, load_survey_frames
+from cosim.onboard.radio.channel_fit import empirical_variogram, exponential_variogram, fit_channel, fit_path_loss, fit_variogram, load_survey_frames
 from cosim.errors import UserError
-from cosim.sim.emitters import EmitterSpec, build_emitters
-from cosim.sim.radio import ChannelParams, LogDistanceChannel
-from cosim.sim.sniffer_sim import SimulatedSniffer
-from cosim.sim.survey import Lawnmower, run_survey, write_survey_csv
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters
+from cosim.sim.radio.channel import ChannelParams, LogDistanceChannel
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer
+from cosim.sim.radio.survey import Lawnmower, run_survey, write_survey_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

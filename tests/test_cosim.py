@@ -6,7 +6,7 @@ import json
 import pytest
 from pymavlink import mavutil
 
-from cosim.cli import main as cli_main
+from cosim.app.cli import main as cli_main
 from cosim.cosim import run_mission
 from cosim.errors import UserError
 from cosim.scenario import load_scenario

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
-from cosim.sim.emitters import Emitter, EmitterSpec, build_emitters
+from cosim.sim.radio.emitters import Emitter, EmitterSpec, build_emitters
 
 AREA = (1000.0, 1000.0)
 

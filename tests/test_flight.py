@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.sim import flight_card as fc
+from cosim.sim.flight import flight_card as fc
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from cosim.errors import UserError
-from cosim.onboard.gp import (JITTER_REL, GaussianProcess, Hyper, cholesky_append, fit_hyperparameters,
+from cosim.onboard.locate.gp import (JITTER_REL, GaussianProcess, Hyper, cholesky_append, fit_hyperparameters,
                               log_marginal_likelihood, noisy_cholesky, predict, se_kernel)
 
 PAPER = Hyper.from_scaled(0.2, 4.47, 3.32, area_side_m=1000.0)

@@ -10,10 +10,11 @@ import pytest
 from cosim.bridges import geomag
 from cosim.bridges.sensors import (SensorConfig, SensorSuite, earth_yaw_rate_radps, field_body,
                                    quaternion_from_euler, rotation_body_to_ned, specific_force_at_rest)
-from cosim.sim.atmosphere import isa_pressure_pa, pressure_altitude_m
+from cosim.sim.flight.atmosphere import isa_pressure_pa, pressure_altitude_m
 from cosim.bridges.world import rest_state
 from cosim.geo import GeoOrigin
-from cosim.sim.airframe import Airframe, Controls
+from cosim.sim.flight.airframe import Airframe
+from cosim.sim.flight.controls import Controls
 
 LAUSANNE = GeoOrigin(46.5180, 6.5660, 400.0)
 

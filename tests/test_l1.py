@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.sim import l1
+from cosim.sim.flight import l1
 
 G = l1.GRAVITY_MPS2
 BANK_LIMIT = math.radians(45.0)

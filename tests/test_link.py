@@ -1,4 +1,4 @@
-"""The onboard command layer (cosim.onboard.link) against the simulated ArduPlane, lock-stepped in memory."""
+"""The onboard command layer (cosim.onboard.mavlink.link) against the simulated ArduPlane, lock-stepped in memory."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.onboard import telemetry as tm
-from cosim.onboard.link import Link
-from cosim.onboard.transport import memory_pipe
-from cosim.sim.mavlink_vehicle import MavlinkVehicle
-from cosim.sim.vehicle import Vehicle
+from cosim.onboard.mavlink import telemetry as tm
+from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.transport import memory_pipe
+from cosim.sim.mavlink.endpoint import MavlinkVehicle
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 
@@ -273,7 +273,7 @@ def test_messages_from_another_system_are_ignored_once_the_vehicle_is_known():
 
 
 def test_waypoints_flown_as_successive_repositions():
-    from cosim.onboard.link import RepositionRoute
+    from cosim.onboard.mavlink.link import RepositionRoute
 
     rig = Rig().connect()
     legs_en = [(350.0, 150.0), (500.0, 450.0)]

@@ -9,10 +9,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.geo import GeoOrigin
-from cosim.onboard.transport import memory_pipe
-from cosim.sim.gps import GaussMarkov3, GpsModel
-from cosim.sim.mavlink_vehicle import DEFAULT_RATES_HZ, MavlinkVehicle
-from cosim.sim.vehicle import Vehicle
+from cosim.onboard.mavlink.transport import memory_pipe
+from cosim.sim.flight.gps import GaussMarkov3, GpsModel
+from cosim.sim.mavlink.endpoint import DEFAULT_RATES_HZ, MavlinkVehicle
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 

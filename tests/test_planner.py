@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
-from cosim.onboard.gp import GaussianProcess
-from cosim.onboard.planner import Area, Decision, Planner, PlannerParams
-from cosim.onboard.scan import path_length_m, scan_waypoints
-from cosim.onboard.stop_rule import is_stable
+from cosim.onboard.locate.gp import GaussianProcess
+from cosim.onboard.locate.planner import Area, Decision, Planner, PlannerParams
+from cosim.onboard.locate.scan import path_length_m, scan_waypoints
+from cosim.onboard.locate.stop_rule import is_stable
 
 SPEED_MPS = 15.8
 ALT_M = 80.0

@@ -327,7 +327,7 @@ def test_parameter_file_matches_the_mapping():
 
 def test_serial_spec_and_a_missing_board_are_clear_errors(tmp_path):
     from cosim.bridges.links import DEFAULT_BAUD, parse_serial_spec
-    from cosim.cli import main as cosim_main
+    from cosim.app.cli import main as cosim_main
 
     assert parse_serial_spec("/dev/ttyACM0:57600") == ("/dev/ttyACM0", 57600)
     assert parse_serial_spec("/dev/ttyACM0") == ("/dev/ttyACM0", DEFAULT_BAUD)
@@ -343,7 +343,7 @@ def test_serial_spec_and_a_missing_board_are_clear_errors(tmp_path):
 def test_cosim_hil_px4_end_to_end_run_folder(tmp_path):
     import json
 
-    from cosim.cli import main as cosim_main
+    from cosim.app.cli import main as cosim_main
 
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     s.bind(("127.0.0.1", 0))

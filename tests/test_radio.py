@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from cosim.errors import UserError
-from cosim.sim.emitters import EmitterSpec, build_emitters
-from cosim.sim.radio import ChannelParams, EmpiricalChannel, LogDistanceChannel, decode_probability, path_loss_db
-from cosim.sim.shadowing import ShadowingField
-from cosim.sim.sniffer_sim import SimulatedSniffer
-from cosim.sim.survey import Lawnmower, run_survey
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters
+from cosim.sim.radio.channel import ChannelParams, EmpiricalChannel, LogDistanceChannel, decode_probability, path_loss_db
+from cosim.sim.radio.shadowing import ShadowingField
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer
+from cosim.sim.radio.survey import Lawnmower, run_survey
 
 AREA = (1000.0, 1000.0)
 

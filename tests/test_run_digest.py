@@ -60,6 +60,7 @@ def platform_fingerprint() -> dict:
 
 
 def run_digest(out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
     p = out / "digest.yaml"
     p.write_text(SCENARIO)
     summary = run_mission(load_scenario(p), out / "run", plots=False)

@@ -12,11 +12,12 @@ import threading
 
 import pytest
 
-from cosim.cli import main as cli_main
+from cosim.app.cli import main as cli_main
 from cosim.errors import UserError
 from cosim.scenario import load_scenario
-from cosim.search import run_search
-from cosim.sim.mavlink_vehicle import run_realtime
+from cosim.app.search import run_search
+from cosim.onboard.mavlink.transport import open_url
+from cosim.sim.mavlink.endpoint import run_realtime
 from cosim.world import World
 from tests.test_cosim import SMALL
 
@@ -38,7 +39,7 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
 
     def serve():
         try:
-            run_realtime(world.mav, f"udpin:127.0.0.1:{port}", speedup=40.0, duration_s=900.0, stop=stop.is_set)
+            run_realtime(world.mav, open_url(f"udpin:127.0.0.1:{port}"), speedup=40.0, duration_s=900.0, stop=stop.is_set)
         except Exception as exc:
             errors.append(exc)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cosim.cli import main
+from cosim.app.cli import main
 
 FIX = Path(__file__).parent / "fixtures"
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from cosim.errors import UserError
-from cosim.onboard.frames import Frame
-from cosim.onboard.radiotap import mhz_to_channel
-from cosim.onboard.sniffer import CaptureSource, LiveSource, open_source, read_capture
+from cosim.frames import Frame
+from cosim.onboard.radio.radiotap import mhz_to_channel
+from cosim.onboard.radio.sniffer import CaptureSource, LiveSource, open_source, read_capture
 
 FIX = Path(__file__).parent / "fixtures"
 REAL = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "pcap" / "tcpdump_ieee802.11_exthdr.pcap"
@@ -128,7 +128,7 @@ def _blk(t, body):
 
 
 def test_pcapng_two_interfaces_simple_packets_and_no_radiotap(tmp_path):
-    from cosim.sim.pcap_writer import frame_packet
+    from cosim.sim.radio.pcap_writer import frame_packet
 
     shb = _blk(0x0A0D0D0A, struct.pack("<IHHq", 0x1A2B3C4D, 1, 0, -1))
     idb_eth = _blk(1, struct.pack("<HHI", 1, 0, 0))
@@ -151,7 +151,7 @@ def test_pcapng_two_interfaces_simple_packets_and_no_radiotap(tmp_path):
 
 
 def test_pcapng_simple_packet_blocks(tmp_path):
-    from cosim.sim.pcap_writer import frame_packet, write_pcapng_packets
+    from cosim.sim.radio.pcap_writer import frame_packet, write_pcapng_packets
 
     p = tmp_path / "spb.pcapng"
     write_pcapng_packets(p, [(f.t_s, frame_packet(f)) for f in PROBES], simple=True)
@@ -163,7 +163,7 @@ def test_pcapng_simple_packet_blocks(tmp_path):
 def test_live_source_replay_through_a_socket_gives_the_same_frames():
     # A pcap replayed packet by packet into a SEQPACKET socket: the same bytes an
     # AF_PACKET socket on a monitor interface delivers (radiotap + 802.11).
-    from cosim.onboard import pcap as pcapfile
+    from cosim.onboard.radio import pcap as pcapfile
 
     buf = (FIX / "probes_le_fcs.pcap").read_bytes()
     recs = list(pcapfile.records(buf, "replay"))
@@ -198,7 +198,7 @@ def test_channel_numbers_from_frequency():
 
 
 def test_onboard_sniffer_never_imports_the_simulation():
-    code = "import sys, cosim.onboard.sniffer, cosim.sniff_cli; print([m for m in sys.modules if m.startswith('cosim.sim')])"
+    code = "import sys, cosim.onboard.radio.sniffer, cosim.app.sniff; print([m for m in sys.modules if m.startswith('cosim.sim')])"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=Path(__file__).parents[1])
     assert out.stdout.strip() == "[]"
 

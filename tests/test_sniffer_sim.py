@@ -8,12 +8,12 @@ import zlib
 import numpy as np
 import pytest
 
-from cosim.onboard.sniffer import read_capture
-from cosim.sim.emitters import EmitterSpec, build_emitters
-from cosim.sim.pcap_writer import frame_packet, write_pcap, write_pcapng
-from cosim.sim.radio import ChannelParams, LogDistanceChannel
-from cosim.sim.sniffer_sim import SimulatedSniffer
-from cosim.sim.survey import Lawnmower
+from cosim.onboard.radio.sniffer import read_capture
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters
+from cosim.sim.radio.pcap_writer import frame_packet, write_pcap, write_pcapng
+from cosim.sim.radio.channel import ChannelParams, LogDistanceChannel
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer
+from cosim.sim.radio.survey import Lawnmower
 
 AREA = (1000.0, 1000.0)
 TRACK = Lawnmower(1000.0, 1000.0, 80.0, 100.0, 15.8)

@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from cosim.sim.tecs import GRAVITY_MPS2 as G
-from cosim.sim.tecs import Tecs, TecsGains, speed_weights
+from cosim.sim.flight.tecs import GRAVITY_MPS2 as G
+from cosim.sim.flight.tecs import Tecs, TecsGains, speed_weights
 
 T_MAX = 6.0          # m/s^2 at full throttle
 K_DRAG = 0.006       # D = k V^2: 1.5 m/s^2 at 15.8 m/s -> trim throttle 0.25

@@ -9,11 +9,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.geo import GeoOrigin
-from cosim.onboard.link import Link
-from cosim.onboard.tlog import DEFAULT_EPOCH_S, TlogWriter, encode_record
-from cosim.onboard.transport import memory_pipe
-from cosim.sim.mavlink_vehicle import MavlinkVehicle
-from cosim.sim.vehicle import Vehicle
+from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.tlog import DEFAULT_EPOCH_S, TlogWriter, encode_record
+from cosim.onboard.mavlink.transport import memory_pipe
+from cosim.sim.mavlink.endpoint import MavlinkVehicle
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 

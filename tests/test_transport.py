@@ -8,8 +8,8 @@ import time
 import pytest
 
 from cosim.errors import UserError
-from cosim.onboard.link import Link
-from cosim.onboard.transport import memory_pipe, open_url, parse_url
+from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.transport import memory_pipe, open_url, parse_url
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:

@@ -7,8 +7,8 @@ import pytest
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.sim.autopilot import Mode
-from cosim.sim.vehicle import Vehicle
+from cosim.sim.flight.autopilot import Mode
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.52, 6.57, 400.0)
 

@@ -19,8 +19,9 @@ import numpy as np
 import pytest
 
 from cosim.geo import GeoOrigin
-from cosim.sim.mavlink_vehicle import MavlinkVehicle, run_realtime
-from cosim.sim.vehicle import Vehicle
+from cosim.onboard.mavlink.transport import open_url
+from cosim.sim.mavlink.endpoint import MavlinkVehicle, run_realtime
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 SPEEDUP = 40.0
@@ -44,7 +45,7 @@ def served_vehicle():
 
     def serve():
         try:
-            run_realtime(mv, f"udpin:127.0.0.1:{port}", speedup=SPEEDUP, duration_s=SIM_SECONDS, stop=stop.is_set)
+            run_realtime(mv, open_url(f"udpin:127.0.0.1:{port}"), speedup=SPEEDUP, duration_s=SIM_SECONDS, stop=stop.is_set)
         except Exception as exc:  # surfaced by the test below
             errors.append(exc)
 
@@ -146,7 +147,7 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
     mv.add_hook(watch)
     port = free_udp_port()
     stop = threading.Event()
-    thread = threading.Thread(target=run_realtime, args=(mv, f"udpin:127.0.0.1:{port}"),
+    thread = threading.Thread(target=run_realtime, args=(mv, open_url(f"udpin:127.0.0.1:{port}")),
                               kwargs={"speedup": SPEEDUP, "duration_s": 1200.0, "stop": stop.is_set}, daemon=True)
     thread.start()
     deadline = time.monotonic() + GUARD_WALL_S
@@ -179,8 +180,7 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
 
 def test_onboard_link_over_tcp_with_the_blocking_helpers():
     """The onboard Link against the served vehicle over TCP, as `cosim search --connect tcp:...` does."""
-    from cosim.onboard.link import Link
-    from cosim.onboard.transport import open_url
+    from cosim.onboard.mavlink.link import Link
 
     vehicle = Vehicle(ORIGIN, (200.0, 200.0, 80.0, 0.0), seed=2)
     mv = MavlinkVehicle(vehicle, None, np.random.default_rng(2))
@@ -188,7 +188,7 @@ def test_onboard_link_over_tcp_with_the_blocking_helpers():
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     stop = threading.Event()
-    thread = threading.Thread(target=run_realtime, args=(mv, f"tcpin:127.0.0.1:{port}"),
+    thread = threading.Thread(target=run_realtime, args=(mv, open_url(f"tcpin:127.0.0.1:{port}")),
                               kwargs={"speedup": 10.0, "duration_s": 600.0, "stop": stop.is_set}, daemon=True)
     thread.start()
     deadline = time.monotonic() + GUARD_WALL_S

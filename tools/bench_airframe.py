@@ -29,7 +29,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.geo import GeoOrigin  # noqa: E402
-from cosim.sim.airframe import Airframe, Controls  # noqa: E402
+from cosim.sim.flight.airframe import Airframe  # noqa: E402
+from cosim.sim.flight.controls import Controls  # noqa: E402
 
 
 BLOCK_STEPS = 30 * 120  # 30 s flights from a fresh trimmed reset, so the fixed-control aircraft stays airborne

@@ -31,9 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from cosim.cosim import AIRFRAME_STEPS_PER_TICK, WorldFrames, mission_config, time_limit_s  # noqa: E402
-from cosim.onboard.link import Link  # noqa: E402
+from cosim.onboard.mavlink.link import Link  # noqa: E402
 from cosim.onboard.mission import Mission  # noqa: E402
-from cosim.onboard.transport import memory_pipe  # noqa: E402
+from cosim.onboard.mavlink.transport import memory_pipe  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 from cosim.world import World  # noqa: E402
 
@@ -101,7 +101,7 @@ def main(argv=None) -> int:
     out = {"machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
            "mission": best, "mission_realtime_factors": [r["realtime_factor"] for r in runs]}
     if args.batch:
-        from cosim.batch import run_batch
+        from cosim.app.batch import run_batch
 
         with tempfile.TemporaryDirectory() as tmp:
             t = time.perf_counter()

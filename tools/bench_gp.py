@@ -30,8 +30,8 @@ import time
 
 import numpy as np
 
-from cosim.onboard import acquisition as acq
-from cosim.onboard.gp import JITTER_REL, GaussianProcess, Hyper
+from cosim.onboard.locate import acquisition as acq
+from cosim.onboard.locate.gp import JITTER_REL, GaussianProcess, Hyper
 
 AREA_M = 1000.0
 HYPER = Hyper.from_scaled(0.2, 4.47, 3.32, AREA_M)  # the paper's values
@@ -114,7 +114,7 @@ def bench(n: int, n_cand: int, reps: int, seed: int) -> dict:
 def bench_planner(n: int, reps: int, seed: int) -> dict:
     """Planner.on_measurement + decide() with n measurements heard (public API only): the
     whole per-frame cost on board, with 350 + 64 local candidates, estimate and stop rule."""
-    from cosim.onboard.planner import Area, Planner, PlannerParams
+    from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
     rng = np.random.default_rng(seed)
     x, y = _data(rng, n + reps)

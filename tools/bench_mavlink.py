@@ -27,10 +27,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.cosim import AIRFRAME_STEPS_PER_TICK
 from cosim.geo import GeoOrigin
-from cosim.onboard.link import Link
-from cosim.onboard.transport import memory_pipe
-from cosim.sim.mavlink_vehicle import MavlinkVehicle
-from cosim.sim.vehicle import Vehicle
+from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.transport import memory_pipe
+from cosim.sim.mavlink.endpoint import MavlinkVehicle
+from cosim.sim.flight.vehicle import Vehicle
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 LEAN_RATES_HZ = {"GLOBAL_POSITION_INT": 2.0, "GPS_RAW_INT": 5.0, "ATTITUDE": 0.0, "VFR_HUD": 1.0,

@@ -25,13 +25,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.onboard.frames import Frame  # noqa: E402
-from cosim.onboard.sniffer import read_capture  # noqa: E402
-from cosim.sim.emitters import EmitterSpec, build_emitters  # noqa: E402
-from cosim.sim.pcap_writer import write_pcap, write_pcapng  # noqa: E402
-from cosim.sim.radio import ChannelParams, LogDistanceChannel  # noqa: E402
-from cosim.sim.sniffer_sim import SimulatedSniffer  # noqa: E402
-from cosim.sim.survey import Lawnmower  # noqa: E402
+from cosim.frames import Frame  # noqa: E402
+from cosim.onboard.radio.sniffer import read_capture  # noqa: E402
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters  # noqa: E402
+from cosim.sim.radio.pcap_writer import write_pcap, write_pcapng  # noqa: E402
+from cosim.sim.radio.channel import ChannelParams, LogDistanceChannel  # noqa: E402
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer  # noqa: E402
+from cosim.sim.radio.survey import Lawnmower  # noqa: E402
 
 
 def bench_sim(seed: int) -> tuple[float, float, int]:

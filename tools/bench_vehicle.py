@@ -15,8 +15,8 @@ import platform
 import sys
 import time
 
-from cosim.sim.airframe import Airframe
-from cosim.sim.flight_card import CARD_ORIGIN, CARD_UP_M, CRUISE_AIRSPEED_MPS, make_vehicle
+from cosim.sim.flight.airframe import Airframe
+from cosim.sim.flight.flight_card import CARD_ORIGIN, CARD_UP_M, CRUISE_AIRSPEED_MPS, make_vehicle
 
 
 def main(argv=None) -> int:

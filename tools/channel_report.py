@@ -4,7 +4,7 @@
     python tools/channel_report.py scenarios/paper-single.yaml [--out DIR] [--spacing-m 25]
 
 The survey is a lawnmower over the whole area at the scenario's altitude and
-airspeed (cosim/sim/survey.py: a straight-line kinematic track, not a JSBSim
+airspeed (cosim/sim/radio/survey.py: a straight-line kinematic track, not a JSBSim
 flight - for a channel survey only the receiver positions matter). Devices:
 the scenario's, plus a "laptop" profile (EIRP +5 dB, a scan every 2 +- 1 s)
 at the first device's place, as the paper compares a smartphone with a laptop.
@@ -12,7 +12,7 @@ at the first device's place, as the paper compares a smartphone with a laptop.
 Writes into DIR: fig2_rssi_map.png (RSSI over the area), fig3_rssi_vs_distance.png
 (two device profiles), fig4_arrival_rate.png (1/(t_{i+1} - t_i) vs distance),
 survey.csv (input for tools/fit_channel.py). Prints JSON: the fitted channel
-(cosim/channel_fit.py), the heard fraction per 100 m of distance, and the
+(cosim/onboard/radio/channel_fit.py), the heard fraction per 100 m of distance, and the
 frames heard in the first 5 minutes of a quick scan over 20 seeds.
 """
 
@@ -32,13 +32,13 @@ import matplotlib  # noqa: E402
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from cosim.channel_fit import fit_channel  # noqa: E402
+from cosim.onboard.radio.channel_fit import fit_channel  # noqa: E402
 from cosim.errors import UserError  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
-from cosim.sim.emitters import EmitterSpec, build_emitters  # noqa: E402
-from cosim.sim.radio import ChannelParams, EmpiricalChannel, LogDistanceChannel  # noqa: E402
-from cosim.sim.sniffer_sim import SimulatedSniffer  # noqa: E402
-from cosim.sim.survey import Lawnmower, run_survey, write_survey_csv  # noqa: E402
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters  # noqa: E402
+from cosim.sim.radio.channel import ChannelParams, EmpiricalChannel, LogDistanceChannel  # noqa: E402
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer  # noqa: E402
+from cosim.sim.radio.survey import Lawnmower, run_survey, write_survey_csv  # noqa: E402
 
 LAPTOP_MAC = "02:1a:70:00:00:01"
 

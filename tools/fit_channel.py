@@ -5,11 +5,11 @@
 
 Input CSV (one row per heard frame): t_s, mac, rssi_dbm, east_m, north_m, up_m
 (receiver), device_east_m, device_north_m[, device_up_m][, eirp_dbm] - what
-cosim/sim/survey.py writes, or a real survey with the device's surveyed
+cosim/sim/radio/survey.py writes, or a real survey with the device's surveyed
 position. Frames are grouped into devices by device position.
 Prints the fit as JSON (exponent, loss_1m_db, shadowing_sigma_db,
 fast_fading_sigma_db, decorrelation_m, ... and the empirical variogram).
-The maths is cosim/channel_fit.py.
+The maths is cosim/onboard/radio/channel_fit.py.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.channel_fit import fit_channel, load_survey_frames  # noqa: E402
+from cosim.onboard.radio.channel_fit import fit_channel, load_survey_frames  # noqa: E402
 from cosim.errors import UserError  # noqa: E402
 
 

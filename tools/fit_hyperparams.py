@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.errors import UserError
-from cosim.onboard.gp import GaussianProcess, Hyper, fit_hyperparameters, log_marginal_likelihood
+from cosim.onboard.locate.gp import GaussianProcess, Hyper, fit_hyperparameters, log_marginal_likelihood
 
 
 def generate_survey(rng: np.random.Generator, side_m: float = 1000.0, line_spacing_m: float = 50.0,

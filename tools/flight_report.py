@@ -10,7 +10,7 @@ max_level_speed_mps, min_turn_radius_m, loiter (list of {wind_mps,
 wind_from_deg, radius_m, ground_radius_mean_m, ground_radius_rms_err_m,
 alt_rms_err_m, min_airspeed_mps}), realtime_factor (airframe + autopilot +
 battery) and bare_fdm_realtime_factor (JSBSim run() alone, same model, same
-process). The flying is in cosim/sim/flight_card.py.
+process). The flying is in cosim/sim/flight/flight_card.py.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import json
 import sys
 
 from cosim.errors import UserError
-from cosim.sim.flight_card import run_card
+from cosim.sim.flight.flight_card import run_card
 
 
 def build_parser() -> argparse.ArgumentParser:

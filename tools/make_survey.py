@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 
 from cosim.errors import UserError  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
-from cosim.sim.emitters import EmitterSpec, build_emitters  # noqa: E402
-from cosim.sim.sniffer_sim import SimulatedSniffer  # noqa: E402
-from cosim.sim.survey import Lawnmower, run_survey  # noqa: E402
+from cosim.sim.radio.emitters import EmitterSpec, build_emitters  # noqa: E402
+from cosim.sim.radio.sniffer_sim import SimulatedSniffer  # noqa: E402
+from cosim.sim.radio.survey import Lawnmower, run_survey  # noqa: E402
 from cosim.world import build_channel  # noqa: E402
 
 

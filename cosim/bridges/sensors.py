@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cosim.bridges import geomag
-from cosim.sim.atmosphere import G0_MPS2, pressure_altitude_m
+from cosim.sim.flight.atmosphere import G0_MPS2, pressure_altitude_m
 
 
 # --- pure physics -------------------------------------------------------------------------

@@ -29,7 +29,7 @@ import math
 from dataclasses import dataclass
 
 from cosim.bridges.mapping import SAFE, Demand
-from cosim.sim.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
+from cosim.sim.flight.atmosphere import R_AIR, isa_pressure_pa, isa_temperature_k
 from cosim.geo import GeoOrigin
 
 
@@ -47,7 +47,7 @@ class StartSpec:
 
 def rest_state(origin: GeoOrigin, east_m: float, north_m: float, heading_deg: float, t_s: float):
     """An AirframeState at rest on flat ground (up = 0), level, at the ISA pressure of the place."""
-    from cosim.sim.airframe import AirframeState
+    from cosim.sim.flight.airframe import AirframeState
 
     lat, lon, alt = origin.to_geodetic(east_m, north_m, 0.0)
     p = isa_pressure_pa(alt)
@@ -66,8 +66,8 @@ def rest_state(origin: GeoOrigin, east_m: float, north_m: float, heading_deg: fl
 class HilWorld:
     """Airframe + battery advanced on a bridge clock. Thin state; the physics lives in cosim.sim.
 
-    airframe: a `cosim.sim.airframe.Airframe` with its wind already set (the wind persists
-    across resets); make_battery: a callable returning a fresh `cosim.sim.battery.Battery`
+    airframe: a `cosim.sim.flight.airframe.Airframe` with its wind already set (the wind persists
+    across resets); make_battery: a callable returning a fresh `cosim.sim.flight.battery.Battery`
     (called at start and on every reset), or None to fly on an ideal supply.
     """
 
@@ -128,7 +128,7 @@ class HilWorld:
 
         Returns the number of 120 Hz airframe steps taken (0, 1 or more).
         """
-        from cosim.sim.airframe import Controls
+        from cosim.sim.flight.controls import Controls
 
         rate = int(frame_rate_hz)
         if rate <= 0:
@@ -178,8 +178,8 @@ class HilWorld:
 def world_from_scenario(scenario, airborne: bool = False, launch_up_m: float = 10.0, aircraft_dir=None) -> HilWorld:
     """The HIL world for a `cosim.scenario.Scenario`: eBee airframe with the scenario's wind,
     turbulence (seeded from the scenario seed) and gust, a fresh battery of its capacity."""
-    from cosim.sim.airframe import Airframe
-    from cosim.sim.battery import Battery
+    from cosim.sim.flight.airframe import Airframe
+    from cosim.sim.flight.battery import Battery
 
     origin = scenario.area.origin
     airframe = Airframe(origin) if aircraft_dir is None else Airframe(origin, aircraft_dir)

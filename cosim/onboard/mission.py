@@ -30,12 +30,12 @@ from typing import Protocol
 import numpy as np
 
 from cosim.geo import GeoOrigin
-from cosim.onboard import telemetry as tm
+from cosim.onboard.mavlink import telemetry as tm
 from cosim.onboard.energy import ReserveRule, wind_to_en
-from cosim.onboard.frames import Frame
+from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
-from cosim.onboard.planner import Area, Planner, PlannerParams
+from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
 TERMINATIONS = ("converged", "budget", "battery_reserve", "link_lost")
 

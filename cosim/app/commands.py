@@ -1,0 +1,147 @@
+"""The user commands `cosim run | batch | check | vehicle | search` (see README)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from cosim.errors import UserError
+from cosim.scenario import load_scenario
+
+
+def _scenario_args(p, seed: bool = True) -> None:
+    p.add_argument("scenario", help="scenario YAML file (see scenarios/)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
+                   help="override a scenario value, e.g. --set wind.speed_mps=8 (repeatable)")
+    if seed:
+        p.add_argument("--seed", type=int, default=None, help="replace the scenario's seed")
+
+
+def _load(args):
+    scenario = load_scenario(args.scenario, args.set)
+    if getattr(args, "seed", None) is not None:
+        if args.seed < 0:
+            raise UserError(f"--seed {args.seed}: must be >= 0")
+        scenario = scenario.with_seed(args.seed)
+    return scenario
+
+
+def _out_dir(args, scenario, default_root: str = "runs") -> Path:
+    if args.out:
+        return Path(args.out)
+    return Path(default_root) / f"{scenario.name}-seed{scenario.seed}"
+
+
+# ---------------------------------------------------------------------- run
+def run_arguments(p) -> None:
+    _scenario_args(p)
+    p.add_argument("--out", help="run folder (default runs/NAME-seedN)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+
+
+def run_main(args) -> int:
+    from cosim.cosim import run_mission
+
+    scenario = _load(args)
+    out = _out_dir(args, scenario)
+    summary = run_mission(scenario, out, plots=not args.no_plots)
+    dev = summary["devices"][0]
+    err = "no estimate" if dev["error_m"] is None else f"error {dev['error_m']:.1f} m"
+    print(f"{scenario.name} seed {scenario.seed}: {summary['terminated']} after {summary['search_time_s'] / 60:.1f} min, "
+          f"{err} from {dev['n_frames']} frames; {summary['energy']['remaining_pct']:.0f} % battery left; "
+          f"{summary['realtime_factor']}x real time -> {out}")
+    return 0
+
+
+# -------------------------------------------------------------------- batch
+def batch_arguments(p) -> None:
+    _scenario_args(p, seed=False)
+    p.add_argument("--runs", type=int, default=100, help="number of seeds (default 100)")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--seed0", type=int, default=None, help="first seed (default: the scenario's)")
+    p.add_argument("--out", help="batch folder (default runs/NAME-batch)")
+    p.add_argument("--full-logs", action="store_true", help="also write every run's flight.tlog and flush its CSV logs row by row")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def batch_main(args) -> int:
+    from cosim.app.batch import run_batch
+
+    if args.runs < 1 or args.jobs < 1:
+        raise UserError(f"--runs {args.runs} --jobs {args.jobs}: both must be >= 1")
+    scenario = load_scenario(args.scenario, args.set)
+    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-batch"
+    b = run_batch(args.scenario, out, args.runs, args.jobs, tuple(args.set), args.seed0, args.full_logs,
+                  progress=not args.quiet)
+    keys = ("runs", "median_error_5min_m", "mean_error_15min_m", "median_final_error_m", "p90_final_error_m",
+            "converged_fraction", "reserve_violations", "wall_time_s")
+    print(json.dumps({k: b[k] for k in keys}))
+    return 0
+
+
+# -------------------------------------------------------------------- check
+def check_arguments(p) -> None:
+    _scenario_args(p, seed=False)
+    p.add_argument("--json", action="store_true", help="print the budget as JSON")
+
+
+def check_main(args) -> int:
+    from cosim.endurance import budget, describe
+
+    scenario = load_scenario(args.scenario, args.set)
+    b = budget(scenario)
+    print(json.dumps(b.as_dict()) if args.json else describe(b, scenario))
+    return 0 if b.verdict == "ok" else 1
+
+
+# ------------------------------------------------------------------ vehicle
+def vehicle_arguments(p) -> None:
+    _scenario_args(p)
+    p.add_argument("--listen", default="udpin:127.0.0.1:14550",
+                   help="MAVLink URL to serve on (udpin:, udpout:, tcpin:, tcp:, serial)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+
+
+def vehicle_main(args) -> int:
+    from cosim.onboard.mavlink.transport import open_url, parse_url
+    from cosim.sim.mavlink.endpoint import run_realtime
+    from cosim.world import World
+
+    scenario = _load(args)
+    parse_url(args.listen)  # a bad URL is an error before anything is started
+    if not args.speedup > 0:
+        raise UserError(f"--speedup {args.speedup}: must be > 0")
+    world = World(scenario)
+    print(f"cosim vehicle: {scenario.name} as an ArduPlane on {args.listen} at {args.speedup:g}x real time "
+          f"(Ctrl-C to stop)", file=sys.stderr)
+    run_realtime(world.mav, open_url(args.listen), speedup=args.speedup, duration_s=args.duration)
+    return 0
+
+
+# ------------------------------------------------------------------- search
+def search_arguments(p) -> None:
+    p.add_argument("--connect", required=True, help="the vehicle's MAVLink URL, e.g. tcp:127.0.0.1:5760")
+    p.add_argument("--sniffer", required=True, help="sim:SCENARIO | pcap:FILE | iface:NAME")
+    p.add_argument("--scenario", help="scenario with the area and the parameters (default: the sim: one)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scenario value")
+    p.add_argument("--out", help="run folder (default runs/search-NAME)")
+    p.add_argument("--connect-timeout", type=float, default=15.0, help="seconds to wait for the vehicle")
+    p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+
+
+def search_main(args) -> int:
+    from cosim.app.search import run_search
+
+    path = args.scenario
+    if path is None:
+        kind, _, rest = args.sniffer.partition(":")
+        if kind != "sim":
+            raise UserError("--scenario is needed with a pcap: or iface: sniffer (it gives the area and parameters)")
+        path = rest
+    scenario = load_scenario(path, args.set)
+    out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
+    summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall)
+    print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))
+    return 0

@@ -1,0 +1,122 @@
+"""`cosim search`: the onboard mission against any MAVLink vehicle, in real time.
+
+The vehicle can be ours (`cosim vehicle`), ArduPlane SITL, or the real
+aircraft. Frames come from `pcap:FILE` (replayed on the vehicle's clock),
+`iface:NAME` (a live monitor-mode interface) or `sim:SCENARIO`: the scenario's
+phones and channel, heard at the position the vehicle *reports*, so a search can
+be flown against SITL or a vehicle with no radio at all.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cosim.cosim import error_vs_time, mission_config
+from cosim.errors import UserError
+from cosim.onboard.radio.frame_sources import LiveFrames, ReplayFrames
+from cosim.frames import Frame
+from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mission import Mission
+from cosim.onboard.mission_logs import MissionLogs
+from cosim.onboard.radio.sniffer import open_source
+from cosim.onboard.mavlink.tlog import TlogWriter
+from cosim.onboard.mavlink.transport import open_url
+from cosim.scenario import Scenario
+from cosim.world import seed_streams
+
+POLL_PERIOD_S = 0.01
+
+
+class ReportedPositionFrames:
+    """Simulated phones heard from where the vehicle says it is (GLOBAL_POSITION_INT)."""
+
+    def __init__(self, scenario: Scenario, link: Link):
+        from cosim.world import TrackBuffer, build_radio
+
+        self.emitters, self.sniffer = build_radio(scenario)
+        self.origin = scenario.area.origin
+        self.link = link
+        self.track = TrackBuffer()
+        self._last_fix_t = -math.inf
+        self._heard_until_s: float | None = None
+
+    def frames_until(self, t_s: float) -> list[Frame]:
+        p = self.link.last_position
+        if p is None:
+            return []
+        if p.t_s > self._last_fix_t:
+            e, n, _ = self.origin.to_enu(p.lat_deg, p.lon_deg, p.alt_m)
+            self.track.add(p.t_s, e, n, p.relative_alt_m)
+            self._last_fix_t = p.t_s
+        if self._heard_until_s is None:
+            self._heard_until_s = p.t_s
+        t1 = min(t_s, self._last_fix_t)
+        if t1 <= self._heard_until_s:
+            return []
+        frames = self.sniffer.frames(self._heard_until_s, t1, self.track.position_at)
+        self._heard_until_s = t1
+        return frames
+
+
+def make_frame_source(spec: str, scenario: Scenario, link: Link):
+    kind, _, rest = spec.partition(":")
+    if kind == "sim":
+        return ReportedPositionFrames(scenario, link)
+    if kind == "pcap":
+        return ReplayFrames(open_source(spec))
+    if kind == "iface":
+        return LiveFrames(open_source(spec, clock=lambda: link.vehicle_time_s))
+    raise UserError(f"--sniffer {spec!r}: expected sim:SCENARIO, pcap:FILE or iface:NAME")
+
+
+def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 15.0,
+               max_wall_s: float | None = None) -> dict:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    transport = open_url(connect)
+    link = Link(transport)
+    tlog = TlogWriter(out_dir / "flight.tlog")
+    link.add_hook(tlog.record)
+    logs = MissionLogs(out_dir)
+    wall0 = time.monotonic()
+    try:
+        link.wait_vehicle(connect_timeout_s)
+        frames = make_frame_source(sniffer, scenario, link)
+        mission = Mission(link, frames, mission_config(scenario), logs,
+                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]))
+        while not mission.finished:
+            mission.tick()
+            if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
+                mission.failures.append(f"stopped after --max-wall {max_wall_s:g} s")
+                break
+            time.sleep(POLL_PERIOD_S)
+    finally:
+        logs.close()
+        tlog.close()
+        transport.close()
+    summary = {
+        "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
+        "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
+        "terminated": mission.terminated or "budget",
+        "devices": [{"mac": mac, "estimate_enu_m": [round(e.east_m, 2), round(e.north_m, 2), 0.0],
+                     "n_measurements": e.n_measurements, "converged": e.converged,
+                     "n_frames": mission.frames_kept.get(mac, 0)} for mac, e in mission.planner.estimates.items()],
+        "energy": {"used_wh": round(mission.energy_used_wh, 4), "remaining_wh": round(mission.remaining_wh, 4)},
+        "mavlink": {"sent": link.sent, "received": link.received},
+        "failures": mission.failures,
+    }
+    if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
+        truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
+                 for em in frames.emitters]
+        summary["true_devices"] = [{"mac": d.mac, "true_enu_m": [round(v, 2) for v in t]}
+                                   for d, t in zip(scenario.devices, truth)]
+        summary["error_vs_time"] = error_vs_time(mission.estimate_history, scenario.devices[0].mac, truth[0],
+                                                 (scenario.area.width_m, scenario.area.height_m),
+                                                 mission.t_end_search_s or link.vehicle_time_s)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    return summary

@@ -1,0 +1,550 @@
+"""MAVLink command layer of the onboard computer: non-blocking, event-driven.
+
+    link = Link(transport, clock)          # transport: memory_pipe() end or open_url(url)
+    events = link.poll()                   # parse what arrived, send heartbeats, re-send commands
+    cmd = link.reposition(lat, lon, 80.0, radius_m=60.0)
+    ... later ... cmd.done, cmd.accepted, cmd.result, cmd.error
+
+Nothing here blocks or sleeps, so the co-simulation can lock-step it against the
+simulated vehicle: step the world, `poll()` the link, repeat. The `wait_*`
+helpers at the end are conveniences for real links only (they sleep).
+
+Identity and protocol. MAVLink 2, ardupilotmega dialect, via the pymavlink
+dialect module (no mavutil globals, no environment switches). We speak as a
+companion computer: sysid 1 (the vehicle's system, as a companion on the
+aircraft's own bus is), compid 191 `MAV_COMP_ID_ONBOARD_COMPUTER`, heartbeat
+`MAV_TYPE_ONBOARD_CONTROLLER` / `MAV_AUTOPILOT_INVALID` at 1 Hz on the link's
+clock. The vehicle is the first component whose HEARTBEAT names a real
+autopilot (then, unless `request_home=False`, the link asks it for
+HOME_POSITION once, kept in `link.home`); its `autopilot` field picks the
+command flavour:
+
+- ArduPilot (Plane): modes by `MAV_CMD_DO_SET_MODE` (param1 = 1 custom, param2 =
+  Plane mode number); circle a point by `COMMAND_INT` + `MAV_CMD_DO_REPOSITION`
+  (frame GLOBAL_RELATIVE_ALT_INT, param2 = MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+  param3 = radius m, param4 = 0 clockwise / 1 counter-clockwise, as
+  ArduPlane's `handle_command_int_do_reposition` reads it); missions with
+  seq 0 = home (ArduPilot's rule).
+- PX4: modes by main/sub mode (param2/param3); circle by `MAV_CMD_DO_ORBIT`
+  (param1 = radius, + clockwise, frame GLOBAL_INT, AMSL altitude); missions
+  without a home item.
+
+Every command is a `PendingCommand`: sent at once, re-sent every
+`retry_interval_s` (on the link's clock) until its COMMAND_ACK, and after
+`max_tries` sends without an answer it ends with `.error` = "timed out".
+Missions (`PendingMission`) and parameters (`PendingParam`) follow the same rule.
+These objects, and the mission-upload protocol, are in `pending.py`.
+
+Clocks. `clock()` (seconds) measures heartbeat periods and timeouts: the
+simulation's clock in lock-step, the transport's monotonic wall clock on a real
+link. Events are stamped with the *vehicle's* time (`time_boot_ms`), see
+`telemetry.py`; `link.vehicle_time_s` is the latest vehicle time seen.
+
+Hooks: `add_hook(fn)` calls `fn(direction, raw, t_s)` for every packet both ways
+('in' / 'out', the raw MAVLink bytes, vehicle time) - e.g. `TlogWriter.record`.
+
+API (all commands return at once with a Pending* object):
+
+    Link(transport, clock=None, *, sysid=1, compid=191, heartbeat_period_s=1.0,
+         retry_interval_s=1.0, max_tries=5, request_home=True)
+    poll() -> list[TelemetryEvent]
+    set_mode(name_or_number) / set_message_interval(msg, rate_hz) / request_message(msg)
+    request_streams(rates_hz=DEFAULT_RATES_HZ) -> list[PendingCommand]
+    reposition(lat_deg, lon_deg, relative_alt_m, radius_m, clockwise=True)
+    change_speed(airspeed_mps) / return_to_launch() / start_mission()
+    command_long(cmd, p1..p7) / command_int(cmd, frame, p1..p4, x, y, z)
+    upload_mission([(lat_deg, lon_deg, relative_alt_m), ...]) -> PendingMission
+    get_param(name) / set_param(name, value) -> PendingParam
+    wait_vehicle(timeout_s) -> VehicleInfo; wait(pending, timeout_s=None)   (real links)
+    state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, home,
+           last_position, vehicle_time_s, seconds_since_heartbeat(), sent, received
+    RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from cosim.errors import UserError
+from cosim.onboard.mavlink import telemetry as tm
+from cosim.onboard.mavlink.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
+
+ONBOARD_SYSID = 1
+ONBOARD_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+
+HEARTBEAT_PERIOD_S = 1.0
+RETRY_INTERVAL_S = 1.0
+MAX_TRIES = 5
+
+# ArduPlane names -> PX4 (main, sub) for the modes a mission uses.
+_PX4_EQUIVALENT = {
+    "MANUAL": ("MANUAL", 0), "FBWA": ("STABILIZED", 0), "GUIDED": ("AUTO", "LOITER"),
+    "LOITER": ("AUTO", "LOITER"), "AUTO": ("AUTO", "MISSION"), "RTL": ("AUTO", "RTL"),
+    "CIRCLE": ("AUTO", "LOITER"),
+}
+_ARDUPLANE_NUMBERS = {name: number for number, name in tm.ARDUPLANE_MODES.items()}
+
+# Default telemetry rates the mission asks for (Hz), by message name.
+DEFAULT_RATES_HZ = {
+    "GLOBAL_POSITION_INT": 4.0, "GPS_RAW_INT": 5.0, "ATTITUDE": 4.0, "VFR_HUD": 2.0,
+    "SYS_STATUS": 1.0, "BATTERY_STATUS": 1.0, "WIND": 1.0, "SYSTEM_TIME": 1.0, "MISSION_CURRENT": 1.0,
+}
+
+
+def message_id(name_or_id: str | int) -> int:
+    """'GLOBAL_POSITION_INT' or 33 -> 33. Unknown names raise ValueError."""
+    if isinstance(name_or_id, int):
+        return name_or_id
+    value = getattr(mavlink2, f"MAVLINK_MSG_ID_{name_or_id.upper()}", None)
+    if value is None:
+        raise ValueError(f"unknown MAVLink message {name_or_id!r}")
+    return value
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleInfo:
+    sysid: int
+    compid: int
+    mav_type: int
+    autopilot: int
+    flavour: str            # 'ardupilot' or 'px4' (anything else is treated as ardupilot)
+
+
+class _Sink:
+    def __init__(self, link: "Link"):
+        self._link = link
+
+    def write(self, buf) -> None:
+        self._link._emit(bytes(buf))
+
+
+class Link:
+    """The onboard MAVLink command layer. See the module docstring."""
+
+    def __init__(self, transport, clock: Callable[[], float] | None = None, *,
+                 sysid: int = ONBOARD_SYSID, compid: int = ONBOARD_COMPID,
+                 heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
+                 retry_interval_s: float = RETRY_INTERVAL_S, max_tries: int = MAX_TRIES,
+                 request_home: bool = True):
+        self.transport = transport
+        self.request_home = request_home
+        self.home_request: PendingCommand | None = None  # the automatic HOME_POSITION request
+        self.clock = clock if clock is not None else transport.clock
+        self.heartbeat_period_s = heartbeat_period_s
+        self.retry_interval_s = retry_interval_s
+        self.max_tries = max_tries
+        self._mav = mavlink2.MAVLink(_Sink(self), srcSystem=sysid, srcComponent=compid)
+        self._mav.robust_parsing = True
+        self._hooks: list[Callable[[str, bytes, float], None]] = []
+        self.sent = 0
+        self.received = 0
+        self.vehicle: VehicleInfo | None = None
+        self.vehicle_time_s = 0.0
+        self.custom_mode: int | None = None
+        self._mode_name: str | None = None
+        self.last_heartbeat_s: float | None = None   # link clock, last vehicle HEARTBEAT
+        self.home: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
+        self.last_position: tm.Position | None = None
+        self._next_heartbeat_s = -math.inf
+        self._commands: dict[int, deque[PendingCommand]] = {}
+        self._upload = MissionUpload(self.send)
+        self._params: dict[str, deque[PendingParam]] = {}
+
+    # ----------------------------------------------------------------- plumbing
+    def add_hook(self, fn: Callable[[str, bytes, float], None]) -> None:
+        """Call fn('in'|'out', raw packet bytes, vehicle time s) for every message."""
+        self._hooks.append(fn)
+
+    def _emit(self, raw: bytes) -> None:
+        self.sent += 1
+        for fn in self._hooks:
+            fn("out", raw, self.vehicle_time_s)
+        self.transport.write(raw)
+
+    def send(self, msg) -> None:
+        """Encode and send any pymavlink message object from this component."""
+        self._mav.send(msg)
+
+    @property
+    def connected(self) -> bool:
+        return self.vehicle is not None
+
+    @property
+    def flavour(self) -> str | None:
+        return None if self.vehicle is None else self.vehicle.flavour
+
+    @property
+    def mode(self) -> str | None:
+        """The vehicle's current mode name (ArduPlane names, or 'AUTO.LOITER' style for PX4)."""
+        return self._mode_name
+
+    def seconds_since_heartbeat(self) -> float:
+        """Link-clock seconds since the vehicle's last HEARTBEAT (inf before the first)."""
+        if self.last_heartbeat_s is None:
+            return math.inf
+        return self.clock() - self.last_heartbeat_s
+
+    def close(self) -> None:
+        self.transport.close()
+
+    # --------------------------------------------------------------------- poll
+    def poll(self) -> list[tm.TelemetryEvent]:
+        """Parse what arrived, answer the mission protocol, send due heartbeats and re-sends.
+
+        Returns the telemetry events from the vehicle, in arrival order.
+        """
+        now_s = self.clock()
+        events: list[tm.TelemetryEvent] = []
+        data = self.transport.read()
+        if data:
+            for msg in self._mav.parse_buffer(data) or ():
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                self._handle(msg, now_s, events)
+        if now_s >= self._next_heartbeat_s:
+            # On a fixed grid (no drift with the caller's tick length); after a gap, restart it.
+            nxt = self._next_heartbeat_s + self.heartbeat_period_s
+            self._next_heartbeat_s = nxt if nxt > now_s else now_s + self.heartbeat_period_s
+            self.send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+                                                 mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE))
+        self._service_retries(now_s)
+        return events
+
+    def _handle(self, msg, now_s: float, events: list) -> None:
+        self.received += 1
+        t_msg = tm.message_time_s(msg, self.vehicle_time_s)
+        if t_msg > self.vehicle_time_s:
+            self.vehicle_time_s = t_msg
+        for fn in self._hooks:
+            fn("in", bytes(msg.get_msgbuf()), self.vehicle_time_s)
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.vehicle is None:
+            if (kind == "HEARTBEAT" and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
+                    and msg.type != mavlink2.MAV_TYPE_GCS):
+                flavour = "px4" if msg.autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "ardupilot"
+                self.vehicle = VehicleInfo(src[0], src[1], msg.type, msg.autopilot, flavour)
+                if self.request_home:
+                    # Home is sent when it changes or on request: ask, in case we came late.
+                    self.home_request = self.request_message("HOME_POSITION")
+            else:
+                return
+        if src != (self.vehicle.sysid, self.vehicle.compid):
+            return  # another GCS or component on the network: not our vehicle
+        event = tm.decode(msg, self.vehicle_time_s)
+        if kind == "HEARTBEAT":
+            self.last_heartbeat_s = now_s
+            if msg.custom_mode != self.custom_mode:
+                previous = self._mode_name
+                self.custom_mode = msg.custom_mode
+                self._mode_name = tm.mode_name(msg.custom_mode, self.vehicle.flavour)
+                events.append(tm.ModeChange(event.t_s, msg.custom_mode, self._mode_name, previous))
+        elif kind == "COMMAND_ACK":
+            self._on_command_ack(msg, now_s)
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            self._upload.on_request(msg.seq, now_s)
+            return
+        elif kind == "MISSION_ACK":
+            self._upload.on_ack(msg.type, self.vehicle_time_s)
+            return
+        elif kind == "PARAM_VALUE":
+            self._on_param_value(event, now_s)
+        elif kind == "HOME_POSITION":
+            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif kind == "GLOBAL_POSITION_INT":
+            self.last_position = event
+        if event is not None:
+            events.append(event)
+
+    # ----------------------------------------------------------------- commands
+    def _target(self) -> tuple[int, int]:
+        if self.vehicle is None:
+            raise RuntimeError("no vehicle yet: poll() until link.connected (or wait_vehicle on a real link)")
+        return self.vehicle.sysid, self.vehicle.compid
+
+    def command_long(self, command: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, p5=0.0, p6=0.0, p7=0.0) -> PendingCommand:
+        """Send a COMMAND_LONG (re-sent with confirmation 1, 2, ... until acknowledged)."""
+        ts, tc = self._target()
+        build = lambda conf: self._mav.command_long_encode(ts, tc, command, conf, p1, p2, p3, p4, p5, p6, p7)
+        return self._start_command(command, build)
+
+    def command_int(self, command: int, frame: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0,
+                    x: int = 0, y: int = 0, z: float = 0.0) -> PendingCommand:
+        """Send a COMMAND_INT (x, y: lat/lon in 1e7 degrees; z: metres in `frame`)."""
+        ts, tc = self._target()
+        build = lambda conf: self._mav.command_int_encode(ts, tc, frame, command, 0, 0, p1, p2, p3, p4, x, y, z)
+        return self._start_command(command, build)
+
+    def _start_command(self, command: int, build) -> PendingCommand:
+        pending = PendingCommand(command, build, self.max_tries, self.retry_interval_s)
+        self._commands.setdefault(command, deque()).append(pending)
+        self._send_command(pending, self.clock())
+        return pending
+
+    def _send_command(self, pending: PendingCommand, now_s: float) -> None:
+        self.send(pending._build(min(pending.tries, 255)))
+        pending.tries += 1
+        pending.t_last_sent_s = now_s
+
+    def _on_command_ack(self, msg, now_s: float) -> None:
+        queue = self._commands.get(msg.command)
+        if not queue:
+            return
+        pending = queue[0]
+        if msg.result == mavlink2.MAV_RESULT_IN_PROGRESS:
+            pending.t_last_sent_s = now_s  # the vehicle is working on it: do not re-send yet
+            return
+        queue.popleft()
+        pending.result = msg.result
+        error = None if msg.result == mavlink2.MAV_RESULT_ACCEPTED else \
+            f"{pending.name}: vehicle answered MAV_RESULT_{tm.MAV_RESULT_NAMES.get(msg.result, msg.result)}"
+        pending._finish(self.vehicle_time_s, error)
+
+    def _service_retries(self, now_s: float) -> None:
+        if self._upload.mission is None and not any(self._commands.values()) and not any(self._params.values()):
+            return  # the common tick: nothing awaits an answer
+        for queue in self._commands.values():
+            for pending in list(queue):
+                if not pending._due(now_s):
+                    continue
+                if pending._timed_out():
+                    queue.remove(pending)
+                    pending._finish(self.vehicle_time_s, f"{pending.name}: no COMMAND_ACK after "
+                                    f"{pending.tries} tries ({pending.tries * pending.retry_interval_s:g} s): timed out")
+                else:
+                    self._send_command(pending, now_s)
+        self._upload.service(now_s, self.vehicle_time_s)
+        for queue in self._params.values():
+            for pending in list(queue):
+                if not pending._due(now_s):
+                    continue
+                if pending._timed_out():
+                    queue.remove(pending)
+                    pending._finish(self.vehicle_time_s, f"parameter {pending.name}: no PARAM_VALUE after "
+                                    f"{pending.tries} tries: timed out")
+                else:
+                    self.send(pending._build())
+                    pending.tries += 1
+                    pending.t_last_sent_s = now_s
+
+    # ------------------------------------------------------- high-level commands
+    def set_mode(self, mode: str | int) -> PendingCommand:
+        """MAV_CMD_DO_SET_MODE. `mode`: an ArduPlane name ('GUIDED', 'AUTO', 'RTL', 'LOITER', ...)
+        or an ArduPlane number; on PX4 the name is mapped to its main/sub mode."""
+        name = tm.ARDUPLANE_MODES.get(mode, str(mode)) if isinstance(mode, int) else mode.upper()
+        custom = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.flavour == "px4":
+            if name not in _PX4_EQUIVALENT:
+                raise ValueError(f"mode {mode!r} has no PX4 equivalent here")
+            main, sub = _PX4_EQUIVALENT[name]
+            sub_number = tm.PX4_AUTO_SUB[sub] if isinstance(sub, str) else sub
+            return self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, custom, tm.PX4_MAIN[main], sub_number)
+        if name not in _ARDUPLANE_NUMBERS:
+            raise ValueError(f"unknown ArduPlane mode {mode!r}")
+        return self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, custom, _ARDUPLANE_NUMBERS[name])
+
+    def set_message_interval(self, message: str | int, rate_hz: float) -> PendingCommand:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: `rate_hz` > 0 streams, 0 stops (interval -1)."""
+        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        return self.command_long(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, message_id(message), interval_us)
+
+    def request_streams(self, rates_hz: dict[str, float] | None = None) -> list[PendingCommand]:
+        """Ask for each message at its rate (default `DEFAULT_RATES_HZ`)."""
+        return [self.set_message_interval(name, hz) for name, hz in (rates_hz or DEFAULT_RATES_HZ).items()]
+
+    def request_message(self, message: str | int) -> PendingCommand:
+        """MAV_CMD_REQUEST_MESSAGE: have the vehicle send one message now (e.g. HOME_POSITION)."""
+        return self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, message_id(message))
+
+    def _home_amsl_m(self) -> float:
+        if self.home is not None:
+            return self.home[2]
+        if self.last_position is not None:
+            return self.last_position.alt_m - self.last_position.relative_alt_m
+        return 0.0
+
+    def reposition(self, lat_deg: float, lon_deg: float, relative_alt_m: float,
+                   radius_m: float, clockwise: bool = True) -> PendingCommand:
+        """Fly to (lat, lon) at `relative_alt_m` above home and circle it at `radius_m`.
+
+        ArduPilot: COMMAND_INT DO_REPOSITION with the change-mode flag (switches to
+        GUIDED). PX4: COMMAND_INT DO_ORBIT (radius sign = direction).
+        """
+        x, y = int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7))
+        if self.flavour == "px4":
+            radius = abs(radius_m) if clockwise else -abs(radius_m)
+            return self.command_int(mavlink2.MAV_CMD_DO_ORBIT, mavlink2.MAV_FRAME_GLOBAL_INT,
+                                    radius, math.nan, math.nan, math.nan, x, y, self._home_amsl_m() + relative_alt_m)
+        return self.command_int(mavlink2.MAV_CMD_DO_REPOSITION, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                -1.0, mavlink2.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, abs(radius_m),
+                                0.0 if clockwise else 1.0, x, y, relative_alt_m)
+
+    def change_speed(self, airspeed_mps: float) -> PendingCommand:
+        """MAV_CMD_DO_CHANGE_SPEED (airspeed, throttle unchanged). ArduPlane takes it in GUIDED/AUTO."""
+        return self.command_long(mavlink2.MAV_CMD_DO_CHANGE_SPEED, 0, airspeed_mps, -1)
+
+    def return_to_launch(self) -> PendingCommand:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH."""
+        return self.command_long(mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+
+    # ------------------------------------------------------------------ mission
+    def upload_mission(self, waypoints: list[tuple[float, float, float]]) -> PendingMission:
+        """Upload NAV_WAYPOINTs [(lat deg, lon deg, alt m above home), ...].
+
+        ArduPilot gets seq 0 = home (its convention; the vehicle keeps its own home)
+        then the waypoints as 1..n; PX4 gets the waypoints from seq 0. Start it with
+        `start_mission()`. A new upload supersedes one still running.
+        """
+        ts, tc = self._target()
+        items = []
+        if self.flavour != "px4":
+            home = self.home
+            if home is None and self.last_position is not None:
+                p = self.last_position
+                home = (p.lat_deg, p.lon_deg, p.alt_m - p.relative_alt_m)
+            home = home or (0.0, 0.0, 0.0)
+            items.append((mavlink2.MAV_FRAME_GLOBAL_INT, home[0], home[1], home[2]))
+        for lat, lon, alt in waypoints:
+            items.append((mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat, lon, alt))
+        msgs = [self._mav.mission_item_int_encode(ts, tc, seq, frame, mavlink2.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                                  0, 0, 0, 0, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+                for seq, (frame, lat, lon, alt) in enumerate(items)]
+        build_count = lambda: self._mav.mission_count_encode(ts, tc, len(msgs))
+        mission = PendingMission(msgs, build_count, self.max_tries, self.retry_interval_s)
+        self._upload.start(mission, self.clock(), self.vehicle_time_s)
+        return mission
+
+    def start_mission(self) -> PendingCommand:
+        """Switch to AUTO (PX4: AUTO.MISSION) to fly the uploaded mission."""
+        return self.set_mode("AUTO")
+
+    # --------------------------------------------------------------- parameters
+    def get_param(self, name: str) -> PendingParam:
+        """PARAM_REQUEST_READ by name; `.value` when the PARAM_VALUE arrives."""
+        ts, tc = self._target()
+        build = lambda: self._mav.param_request_read_encode(ts, tc, name.encode("ascii"), -1)
+        return self._start_param(name, build, None)
+
+    def set_param(self, name: str, value: float) -> PendingParam:
+        """PARAM_SET (REAL32); `.accepted` when the vehicle echoes the new value."""
+        ts, tc = self._target()
+        build = lambda: self._mav.param_set_encode(ts, tc, name.encode("ascii"), float(value),
+                                                   mavlink2.MAV_PARAM_TYPE_REAL32)
+        return self._start_param(name, build, float(value))
+
+    def _start_param(self, name, build, requested) -> PendingParam:
+        pending = PendingParam(name, build, requested, self.max_tries, self.retry_interval_s)
+        self._params.setdefault(name, deque()).append(pending)
+        self.send(build())
+        pending.tries = 1
+        pending.t_last_sent_s = self.clock()
+        return pending
+
+    def _on_param_value(self, event: tm.ParamValue, now_s: float) -> None:
+        queue = self._params.get(event.name)
+        while queue:
+            pending = queue.popleft()
+            pending.value = event.value
+            error = None
+            if not pending._matches(event.value):
+                error = f"parameter {pending.name}: vehicle kept {event.value:g}, not {pending.requested:g}"
+            pending._finish(self.vehicle_time_s, error)
+
+    # ---------------------------------------------- blocking helpers (real links)
+    def wait_vehicle(self, timeout_s: float = 10.0, *, sleep: Callable[[float], None] = time.sleep) -> VehicleInfo:
+        """Poll until the first vehicle HEARTBEAT; UserError after `timeout_s` on the link clock."""
+        t0 = self.clock()
+        while self.vehicle is None:
+            self.poll()
+            if self.vehicle is not None:
+                break
+            if self.clock() - t0 > timeout_s:
+                raise UserError(f"no MAVLink vehicle answered on {self.transport.description} "
+                                f"within {timeout_s:g} s (no HEARTBEAT from an autopilot)")
+            sleep(0.01)
+        return self.vehicle
+
+    def wait(self, pending, timeout_s: float | None = None, *,
+             sleep: Callable[[float], None] = time.sleep):
+        """Poll until `pending` is done (its own retries bound the wait); returns it.
+
+        Events that arrive meanwhile are dropped: use poll() yourself if you need them.
+        """
+        t0 = self.clock()
+        while not pending.done:
+            self.poll()
+            if timeout_s is not None and self.clock() - t0 > timeout_s:
+                break
+            if not pending.done:
+                sleep(0.005)
+        return pending
+
+
+class RepositionRoute:
+    """Fly waypoints as successive DO_REPOSITIONs instead of an uploaded mission.
+
+        route = RepositionRoute(link, [(lat_deg, lon_deg, relative_alt_m), ...], acceptance_m=30.0)
+        route.start()
+        for each Position event: route.update(event)
+
+    The aircraft is sent to waypoint k (GUIDED circles it at `radius_m`); once
+    it is within `radius_m + acceptance_m` of it (horizontal: it has reached
+    the circle), waypoint k+1 is commanded. After the last one it keeps
+    circling it (`done` = True). A small `radius_m` makes the corners tight.
+    A refused or unanswered reposition is re-issued up to `max_reissues`
+    times, then `error` says why and the route stops.
+    """
+
+    def __init__(self, link: Link, waypoints: list[tuple[float, float, float]], *,
+                 acceptance_m: float = 30.0, radius_m: float = 60.0, clockwise: bool = True, max_reissues: int = 3):
+        from cosim.geo import GeoOrigin  # local frames round each waypoint, for the distance test
+
+        if not waypoints:
+            raise ValueError("RepositionRoute needs at least one waypoint")
+        self.link = link
+        self.waypoints = list(waypoints)
+        self._frames = [GeoOrigin(lat, lon, 0.0) for lat, lon, _ in self.waypoints]
+        self.acceptance_m = acceptance_m
+        self.radius_m = radius_m
+        self.clockwise = clockwise
+        self.max_reissues = max_reissues
+        self.index = 0
+        self.pending: PendingCommand | None = None
+        self.reissues = 0
+        self.done = False
+        self.error: str | None = None
+
+    def _command(self) -> None:
+        lat, lon, alt = self.waypoints[self.index]
+        self.pending = self.link.reposition(lat, lon, alt, radius_m=self.radius_m, clockwise=self.clockwise)
+
+    def start(self) -> PendingCommand:
+        self._command()
+        return self.pending
+
+    def update(self, position: tm.Position) -> None:
+        """Advance on a Position event (call with every one)."""
+        if self.error is not None or self.pending is None:
+            return
+        if self.pending.done and not self.pending.accepted:
+            if self.reissues >= self.max_reissues:
+                self.error = f"route waypoint {self.index}: {self.pending.error}"
+                return
+            self.reissues += 1
+            self._command()
+            return
+        e, n, _ = self._frames[self.index].to_enu(position.lat_deg, position.lon_deg, 0.0)
+        if math.hypot(e, n) > self.radius_m + self.acceptance_m:
+            return
+        if self.index == len(self.waypoints) - 1:
+            self.done = True
+            return
+        self.index += 1
+        self.reissues = 0
+        self._command()

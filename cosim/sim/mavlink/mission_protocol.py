@@ -1,0 +1,206 @@
+"""The simulated ArduPlane's side of the MAVLink mission protocol (`MissionProtocol`).
+
+Split from endpoint.py: the upload / download state machine, the
+guided-point items and MISSION_ITEM_REACHED are one protocol with their own
+state (the installed items, the upload in progress), while `MavlinkVehicle`
+keeps the streams, the commands and the tick and hands every MISSION_*
+message here. As there, ArduPlane (GCS_MAVLink/MissionItemProtocol*.cpp,
+ArduPlane/GCS_Mavlink.cpp) is the reference for every rule:
+
+- Upload: MISSION_COUNT, then MISSION_REQUEST_INT for each item in order
+  (a stalled one re-requested every MISSION_RETRY_S, cancelled after
+  MISSION_MAX_RETRIES), MISSION_ACK once all are in. Item 0 is home and is
+  not flown; only NAV_WAYPOINT items are taken.
+- Download (MISSION_REQUEST_LIST / MISSION_REQUEST_INT), MISSION_CLEAR_ALL.
+- MISSION_ITEM_INT with current=2 (guided point; GUIDED mode only) and
+  current=3 (altitude change).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from cosim.errors import UserError
+
+MISSION_RETRY_S = 1.0       # re-request a stalled mission item after this long
+MISSION_MAX_RETRIES = 5
+
+
+class MissionProtocol:
+    """Mission items and uploads of one MavlinkVehicle. See the module docstring.
+
+    mav:           the vehicle's pymavlink MAVLink object (encodes and sends as sysid 1, compid 1)
+    autopilot:     the Autopilot the missions are installed in
+    origin:        GeoOrigin of the local frame
+    up_from_frame: (MAV_FRAME, z) -> ENU up m, or None for "the current altitude"
+    current_up_m:  () -> the aircraft's ENU up now
+    send_current:  () -> send MISSION_CURRENT (MISSION_SET_CURRENT's answer)
+    """
+
+    def __init__(self, mav, autopilot, origin, *, up_from_frame: Callable[[int, float], float | None],
+                 current_up_m: Callable[[], float], send_current: Callable[[], object]):
+        self._mav = mav
+        self._send = mav.send
+        self.autopilot = autopilot
+        self.origin = origin
+        self._up_from_frame = up_from_frame
+        self._current_up_m = current_up_m
+        self._send_current = send_current
+        self.items: list[tuple] = []   # (command, frame, lat_e7, lon_e7, z, p1..p4) incl. home at 0
+        self._upload: dict | None = None
+        self._last_upload: tuple | None = None   # (src, count, MAV_MISSION_RESULT) of the last finished upload
+        self._last_mission_index = autopilot.mission_index
+        self._last_mission_done = autopilot.mission_done
+
+    def tick(self, t_s: float) -> None:
+        """Report the waypoints reached since the last tick, then re-request a stalled upload."""
+        ap = self.autopilot
+        index, done = ap.mission_index, ap.mission_done
+        if index != self._last_mission_index or done != self._last_mission_done:
+            # MISSION_ITEM_REACHED carries the reached item's seq (home is seq 0); the
+            # last waypoint is "reached" when the mission completes (index stays put).
+            if self.items and int(ap.mode) == 10:
+                if index > self._last_mission_index:
+                    for seq in range(self._last_mission_index + 1, index + 1):
+                        self._send(self._mav.mission_item_reached_encode(seq))
+                if done and not self._last_mission_done:
+                    self._send(self._mav.mission_item_reached_encode(index + 1))
+            self._last_mission_index, self._last_mission_done = index, done
+        self._service_upload(t_s)
+
+    def handle(self, kind: str, msg, src, t_s: float) -> None:
+        """One MISSION_* message from `src` (sysid, compid)."""
+        try:
+            self._mission_message(kind, msg, src, t_s)
+        except (ValueError, OverflowError):      # NaN coordinates and the like
+            self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
+
+    def _item_to_enu(self, frame: int, lat_e7: int, lon_e7: int, z: float) -> tuple[float, float, float]:
+        up = self._up_from_frame(frame, z)
+        if up is None:
+            up = self._current_up_m()
+        e, n, _ = self.origin.to_enu(lat_e7 * 1e-7, lon_e7 * 1e-7, self.origin.alt_m)
+        return e, n, up
+
+    def _mission_ack(self, src, result: int, mission_type: int = 0) -> None:
+        self._send(self._mav.mission_ack_encode(src[0], src[1], result, mission_type))
+
+    def _mission_message(self, kind: str, msg, src, t_s: float) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        if kind == "MISSION_COUNT":
+            if mission_type != mavlink2.MAV_MISSION_TYPE_MISSION:
+                self._mission_ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mission_type)
+            elif msg.count == 0:
+                self.items = []
+                self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
+            else:
+                self._last_upload = None
+                self._upload = {"src": src, "count": msg.count, "items": [], "t_s": t_s, "retries": 0}
+                self._send(self._mav.mission_request_int_encode(src[0], src[1], 0))
+        elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if kind == "MISSION_ITEM_INT":
+                lat_e7, lon_e7 = msg.x, msg.y
+            else:
+                lat_e7, lon_e7 = deg_e7(msg.x), deg_e7(msg.y)
+            if msg.current in (2, 3):
+                self._guided_item(msg, lat_e7, lon_e7, src)
+                return
+            self._upload_item(msg, lat_e7, lon_e7, src, t_s)
+        elif kind == "MISSION_REQUEST_LIST":
+            count = len(self.items) if mission_type == mavlink2.MAV_MISSION_TYPE_MISSION else 0
+            self._send(self._mav.mission_count_encode(src[0], src[1], count, mission_type))
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if not 0 <= msg.seq < len(self.items):
+                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE)
+                return
+            cmd, frame, lat_e7, lon_e7, z, p1, p2, p3, p4 = self.items[msg.seq]
+            current = 1 if msg.seq == self.autopilot.mission_index + 1 else 0
+            self._send(self._mav.mission_item_int_encode(src[0], src[1], msg.seq, frame, cmd, current, 1,
+                                                         p1, p2, p3, p4, lat_e7, lon_e7, z))
+        elif kind == "MISSION_CLEAR_ALL":
+            self.items = []
+            self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED, mission_type)
+        elif kind == "MISSION_SET_CURRENT":
+            self._send_current()
+
+    def _guided_item(self, msg, lat_e7: int, lon_e7: int, src) -> None:
+        # ArduPlane handle_guided_request: only while GUIDED; current=3 changes only the altitude.
+        ap = self.autopilot
+        if int(ap.mode) != 15:
+            self._mission_ack(src, mavlink2.MAV_MISSION_ERROR)
+            return
+        try:
+            e, n, up = self._item_to_enu(msg.frame, lat_e7, lon_e7, msg.z)
+            if msg.current == 3:
+                ap.set_target_altitude(up)
+            else:
+                loiter = ap.params["WP_LOITER_RAD"]
+                ap.guided((e, n), abs(loiter), clockwise=loiter >= 0, up_m=up)
+        except (ValueError, UserError):
+            self._mission_ack(src, mavlink2.MAV_MISSION_INVALID)
+            return
+        self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
+
+    def _upload_item(self, msg, lat_e7: int, lon_e7: int, src, t_s: float) -> None:
+        up = self._upload
+        if up is None:
+            done = self._last_upload
+            if done is not None and done[0] == src and msg.seq == done[1] - 1:
+                self._mission_ack(src, done[2])   # our ACK was lost: the sender repeats its last item
+            return
+        if src != up["src"]:
+            return
+        expected = len(up["items"])
+        if msg.seq != expected:
+            self._send(self._mav.mission_request_int_encode(src[0], src[1], expected))  # ask again, in order
+            return
+        up["items"].append((msg.command, msg.frame, lat_e7, lon_e7, msg.z, msg.param1, msg.param2, msg.param3,
+                            msg.param4))
+        up["t_s"], up["retries"] = t_s, 0
+        if len(up["items"]) < up["count"]:
+            self._send(self._mav.mission_request_int_encode(src[0], src[1], len(up["items"])))
+            return
+        self._upload = None
+        result = self._accept_mission(up["items"])
+        self._last_upload = (src, up["count"], result)
+        self._mission_ack(src, result)
+
+    def _accept_mission(self, items: list[tuple]) -> int:
+        """Install an uploaded mission (item 0 = home, not flown) -> MAV_MISSION_RESULT."""
+        waypoints = []
+        for cmd, frame, lat_e7, lon_e7, z, *_ in items[1:]:
+            if cmd != mavlink2.MAV_CMD_NAV_WAYPOINT:
+                return mavlink2.MAV_MISSION_UNSUPPORTED
+            try:
+                waypoints.append(self._item_to_enu(frame, lat_e7, lon_e7, z))
+            except ValueError:
+                return mavlink2.MAV_MISSION_UNSUPPORTED_FRAME
+        try:
+            if waypoints:
+                self.autopilot.set_mission(waypoints)
+        except UserError:
+            return mavlink2.MAV_MISSION_INVALID
+        self.items = list(items)
+        self._last_mission_index = self.autopilot.mission_index
+        self._last_mission_done = self.autopilot.mission_done
+        return mavlink2.MAV_MISSION_ACCEPTED
+
+    def _service_upload(self, t_s: float) -> None:
+        up = self._upload
+        if up is None or t_s - up["t_s"] < MISSION_RETRY_S:
+            return
+        if up["retries"] >= MISSION_MAX_RETRIES:
+            self._upload = None
+            self._mission_ack(up["src"], mavlink2.MAV_MISSION_OPERATION_CANCELLED)
+            return
+        up["retries"] += 1
+        up["t_s"] = t_s
+        self._send(self._mav.mission_request_int_encode(up["src"][0], up["src"][1], len(up["items"])))
+
+
+def deg_e7(deg: float) -> int:
+    """Degrees -> MAVLink's 1e7 degrees; NaN (a float field left unset) -> 0."""
+    return 0 if math.isnan(deg) else int(round(deg * 1e7))
