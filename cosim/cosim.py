@@ -26,6 +26,8 @@ from cosim.frames import Frame
 from cosim.onboard.mavlink.link import Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
+from cosim.onboard.locate.bayes_planner import BayesPlanner
+from cosim.onboard.locate.crb import crb_rms_m
 from cosim.onboard.locate.planner import Area, PlannerParams
 from cosim.onboard.mavlink.tlog import TlogWriter
 from cosim.onboard.mavlink.transport import memory_pipe
@@ -70,7 +72,8 @@ def mission_config(scenario: Scenario) -> MissionConfig:
                          alt_m=f.alt_m, airspeed_mps=f.airspeed_mps, loiter_radius_m=f.loiter_radius_m,
                          planner=planner_params(scenario), capacity_wh=scenario.battery.capacity_wh,
                          reserve_pct=scenario.battery.reserve_pct, home_en=f.home_en,
-                         focus_mac=scenario.devices[0].mac)
+                         focus_mac=scenario.devices[0].mac,
+                         bayes=scenario.planner.bayes if scenario.planner.method == "bayes" else None)
 
 
 def time_limit_s(scenario: Scenario) -> float:
@@ -111,7 +114,7 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
         link.add_hook(tlog.record)
     # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
     # the summary is what it needs, and a write per row costs a batch ~3 % of its time.
-    logs = MissionLogs(out_dir, flush_rows=full_logs)
+    logs = MissionLogs(out_dir, flush_rows=full_logs, regions=scenario.planner.method == "bayes")
     mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
                       np.random.default_rng(world.onboard_seed))
     limit_s = time_limit_s(scenario)
@@ -155,6 +158,9 @@ def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wa
             "time_to_fix_s": None if spec.mac not in mission.first_fix_t_s else round(mission.first_fix_t_s[spec.mac], 2),
             "n_frames": mission.frames_kept.get(spec.mac, 0),
             "n_measurements": mission.planner.n_measurements(spec.mac) if spec.mac in mission.planner.device_macs() else 0,
+            "error_vs_time": error_vs_time(mission.estimate_history, spec.mac, true_enu, area_m, t_search),
+            "crb_rms_m": _crb(scenario, mission, spec.mac, true_enu, t_search),
+            **_region(scenario, mission, spec.mac, true_enu),
         })
     battery = vehicle.battery
     capacity = scenario.battery.capacity_wh
@@ -189,10 +195,35 @@ def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wa
     }
 
 
+def _crb(scenario: Scenario, mission: Mission, mac: str, true_enu, t_end_s: float) -> float | None:
+    """The Cramér-Rao bound (m RMS) of the frames heard from `mac` until t_end_s, on the true channel."""
+    c = scenario.channel
+    frames = [f for f in mission.placed_frames.get(mac, ()) if f[0] <= t_end_s]
+    if c.model != "log_distance" or not frames:
+        return None
+    b = crb_rms_m(true_enu[:2], np.asarray(frames)[:, 1:], c.exponent, c.shadowing_sigma_db, c.decorrelation_m,
+                  c.fast_fading_sigma_db**2 + 1.0 / 12.0)
+    return round(b, 2) if math.isfinite(b) else None
+
+
+def _region(scenario: Scenario, mission: Mission, mac: str, true_enu) -> dict:
+    """The final 90 % credible region of `mac` and whether it holds the truth (a locator that gives one)."""
+    planner = mission.planner
+    est = planner.estimates.get(mac)
+    if not isinstance(planner, BayesPlanner) or est is None:
+        return {"region90_m2": None, "in_region90": None, "t_region_below_s": None, "region90_polygon_enu": None}
+    t_below = planner.region_history(mac)
+    return {"region90_m2": round(est.region_m2, 1),
+            "in_region90": planner.estimate_posterior(mac).contains(np.asarray(true_enu[:2])),
+            "t_region_below_s": None if t_below is None else round(t_below, 2),
+            "region90_polygon_enu": [[round(e, 1), round(n, 1), 0.0] for e, n in est.region_polygon_en]}
+
+
 def _write_snapshots(out_dir: Path, mission: Mission) -> None:
     snaps = mission.snapshots[:2] + mission.snapshots[-1:] if len(mission.snapshots) > 3 else mission.snapshots
     if not snaps:
         return
     np.savez_compressed(out_dir / "posterior.npz", t_s=np.array([s.t_s for s in snaps]),
                         n=np.array([s.n for s in snaps]), mean=np.stack([s.mean for s in snaps]),
-                        std=np.stack([s.std for s in snaps]), estimate=np.array([s.estimate for s in snaps]))
+                        std=np.stack([s.std for s in snaps]), estimate=np.array([s.estimate for s in snaps]),
+                        kind=np.array(snaps[0].kind))

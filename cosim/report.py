@@ -95,12 +95,20 @@ def plot_run(run_dir: Path) -> list[Path]:
         fig, axes = plt.subplots(len(times), 2, figsize=(7.0, 3.2 * len(times)), squeeze=False)
         w, h = summary["area_m"]
         true = summary["devices"][0]["true_enu_m"]
+        # The paper's GP maps RSSI (mean, std); the Bayesian locator maps where the phone is
+        # (its density, and the 90 % credible region drawn on it).
+        position = "kind" in data and str(data["kind"]) == "position"
+        panels = ((("mean", "position density (1/m^2)"), ("std", "90 % credible region")) if position
+                  else (("mean", "posterior mean (dB)"), ("std", "posterior std (dB)")))
         for k, t in enumerate(times):
-            for j, (name, label) in enumerate((("mean", "posterior mean (dB)"), ("std", "posterior std (dB)"))):
+            for j, (name, label) in enumerate(panels):
                 a = axes[k, j]
-                im = a.imshow(data[name][k], origin="lower", extent=(0, w, 0, h), cmap="viridis")
-                a.plot(true[0], true[1], "w+", ms=12, mew=2)
-                if name == "mean":
+                im = a.imshow(data[name][k], origin="lower", extent=(0, w, 0, h),
+                              cmap="Greys" if position and name == "std" else "viridis")
+                if position:
+                    a.contour(data["std"][k], levels=[0.5], origin="lower", extent=(0, w, 0, h), colors="tab:orange")
+                a.plot(true[0], true[1], "+", color="k" if position and name == "std" else "w", ms=12, mew=2)
+                if name == "mean" or position:
                     a.plot(*data["estimate"][k], "*", color="tab:red", ms=11)
                 a.set_title(f"{label}, n={int(data['n'][k])}, t={int(t) // 60}:{int(t) % 60:02d}", fontsize=8)
                 fig.colorbar(im, ax=a, fraction=0.046)

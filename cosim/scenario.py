@@ -15,12 +15,15 @@ from pathlib import Path
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
+from cosim.onboard.locate.bayes_planner import BayesParams
+from cosim.onboard.locate.radio_model import RadioModel
 from cosim.yamlpath import Doc, Section, load_yaml
 
 MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
 TURBULENCE = ("none", "light", "moderate", "severe")
 PROBE_MODELS = ("paper", "android", "ios")
 MULTI = ("single", "sequential", "max")
+METHODS = ("paper", "bayes")
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,8 @@ class PlannerSpec:
     silence_dbm: float | None = -90.0  # silence as a censored reading (planner.py); null = the paper's
     silence_s: float = 20.0
     multi: str = "single"
+    method: str = "paper"  # paper: the GP-EI of the paper; bayes: the Bayesian locator
+    bayes: BayesParams = field(default_factory=BayesParams)
 
 
 @dataclass(frozen=True)
@@ -294,9 +299,46 @@ def _planner(doc: Doc) -> PlannerSpec:
             "silence_dbm", d.silence_dbm, lo=-130, hi=0),
         silence_s=sec.number("silence_s", d.silence_s, lo=1, hi=3600),
         multi=sec.choice("multi", MULTI, d.multi),
+        method=sec.choice("method", METHODS, d.method),
+        bayes=_bayes(sec.sub("bayes")),
     )
     sec.done()
     return spec
+
+
+def _bayes(sec: Section) -> BayesParams:
+    """planner.bayes: the Bayesian locator's settings and, under radio, the onboard radio beliefs."""
+    d, r = BayesParams(), sec.sub("radio")
+    dr = d.radio
+    radio = RadioModel(
+        p0_mean_db=r.number("p0_mean_db", dr.p0_mean_db, lo=-120, hi=40),
+        p0_sd_db=r.number("p0_sd_db", dr.p0_sd_db, lo=0.1, hi=40),
+        exponent_mean=r.number("exponent_mean", dr.exponent_mean, lo=1, hi=6),
+        exponent_sd=r.number("exponent_sd", dr.exponent_sd, lo=0.01, hi=3),
+        shadowing_sigma_db=r.number("shadowing_sigma_db", dr.shadowing_sigma_db, lo=0, hi=20),
+        decorrelation_m=r.number("decorrelation_m", dr.decorrelation_m, lo=0.01, hi=10000),
+        fading_sigma_db=r.number("fading_sigma_db", dr.fading_sigma_db, lo=0, hi=20),
+        sensitivity_dbm=r.number("sensitivity_dbm", dr.sensitivity_dbm, lo=-130, hi=-30),
+        detect_width_db=r.number("detect_width_db", dr.detect_width_db, lo=0.1, hi=20),
+        phone_height_m=r.number("phone_height_m", dr.phone_height_m, lo=0, hi=50),
+    )
+    r.done()
+    factors = sec.raw("radius_factors", list(d.radius_factors))
+    if (not isinstance(factors, list) or not factors
+            or not all(isinstance(f, (int, float)) and not isinstance(f, bool) and 1 <= f <= 10 for f in factors)):
+        raise sec.doc.error(sec.path + ("radius_factors",), f"must be a list of factors in [1, 10], got {factors!r}")
+    block = sec.raw("block_m", d.block_m)
+    params = BayesParams(
+        radio=radio,
+        region_m2=sec.number("region_m2", d.region_m2, lo=0, hi=1e9, lo_open=True),
+        min_frames=sec.number("min_frames", d.min_frames, lo=1, hi=10000, integer=True),
+        margin_m=sec.number("margin_m", d.margin_m, lo=0, hi=5000, lo_open=True),
+        radius_factors=tuple(float(f) for f in factors),
+        rhythm_prior_s=sec.number("rhythm_prior_s", d.rhythm_prior_s, lo=0.1, hi=3600),
+        block_m=None if block is None else sec.number("block_m", lo=1, hi=5000),
+    )
+    sec.done()
+    return params
 
 
 def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...] = ()) -> Scenario:

@@ -35,6 +35,7 @@ from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
+from cosim.onboard.locate.bayes_planner import BayesParams, BayesPlanner
 from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
 TERMINATIONS = ("converged", "budget", "battery_reserve", "link_lost")
@@ -78,15 +79,20 @@ class MissionConfig:
     focus_mac: str | None = None  # the device of the posterior snapshots (None: the planner's first)
     snapshot_times_s: tuple[float, ...] = (305.0, 532.0)  # the paper's 5:05 and 8:52; the end is added
     snapshot_grid: int = 50
+    bayes: BayesParams | None = None  # the Bayesian locator (planner.method: bayes); None: the paper's GP-EI
 
 
 @dataclass
 class Snapshot:
+    """The focus device's posterior maps at t_s. kind "rssi" (the paper's GP): mean and std of
+    RSSI (dB); kind "position" (bayes): position density (1/m^2) and the 90 % region (1 inside)."""
+
     t_s: float
     n: int
-    mean: np.ndarray  # (grid, grid) dB, rows north
+    mean: np.ndarray  # (grid, grid), rows north
     std: np.ndarray
     estimate: tuple[float, float]
+    kind: str = "rssi"
 
 
 class Mission:
@@ -98,7 +104,8 @@ class Mission:
         self.frames = frames
         self.config = config
         self.logs = logs
-        self.planner = Planner(config.area, config.planner, rng)
+        self.planner = (Planner(config.area, config.planner, rng) if config.bayes is None
+                        else BayesPlanner(config.area, config.planner, rng, config.bayes))
         self.nav = NavFilter()
         self.reserve = ReserveRule(config.capacity_wh, config.reserve_pct)
         self.phase = "connect"
@@ -109,6 +116,7 @@ class Mission:
         self.first_fix_t_s: dict[str, float] = {}
         self.frames_kept: dict[str, int] = {}
         self.frames_dropped: dict[str, int] = {}
+        self.placed_frames: dict[str, list[tuple[float, float, float, float]]] = {}  # mac -> (t, e, n, up)
         self.decisions = 0
         self.snapshots: list[Snapshot] = []
         self.failures: list[str] = []
@@ -184,7 +192,7 @@ class Mission:
             he, hn, _ = c.origin.to_enu(*home)
             self._home_en, self._home_seen = (he, hn), home
         if self.phase in ("scan", "search", "return"):
-            self.planner.on_position(ev.t_s, e, n)
+            self.planner.on_position(ev.t_s, e, n, up)
         if self.logs is not None:
             gs = math.hypot(vn, ve)
             self.logs.track.row((f"{ev.t_s:.3f}", f"{ev.lat_deg:.7f}", f"{ev.lon_deg:.7f}", f"{ev.alt_m:.2f}",
@@ -268,8 +276,9 @@ class Mission:
                 continue
             e, n, up = (float(v) for v in pos)
             if self.phase in ("scan", "search"):
-                self.planner.on_measurement(f.t_s, f.mac, f.rssi_dbm, e, n)
+                self.planner.on_measurement(f.t_s, f.mac, f.rssi_dbm, e, n, up)
             self.frames_kept[f.mac] = self.frames_kept.get(f.mac, 0) + 1
+            self.placed_frames.setdefault(f.mac, []).append((f.t_s, e, n, up))
             if self.logs is not None:
                 self.logs.packets.row((f"{f.t_s:.6f}", f.mac, f.rssi_dbm, f.seq, f.channel, f"{e:.2f}", f"{n:.2f}",
                                        f"{up:.2f}"))
@@ -278,6 +287,9 @@ class Mission:
         t = self._t_s
         if self.planner.phase == "search" and self.phase == "scan":
             self.phase = "search"
+        self.planner.on_flight_state(wind_en=self._wind_en, airspeed_mps=self.config.airspeed_mps,
+                                     remaining_wh=self._remaining_wh, power_w=self._power_w,
+                                     home_en=self._home_en, reserve_wh=self.reserve.reserve_wh)
         decision = self.planner.decide(t)
         self._record_estimates(t)
         if decision is not None and decision.kind == "circle":
@@ -343,6 +355,9 @@ class Mission:
             if self.logs is not None:
                 self.logs.estimates.row((f"{t_s:.3f}", mac, f"{est.east_m:.2f}", f"{est.north_m:.2f}",
                                          est.n_measurements, int(est.converged)))
+                if est.region_m2 is not None and self.logs.regions is not None:
+                    self.logs.regions.row((f"{t_s:.3f}", mac, f"{est.region_m2:.0f}",
+                                           " ".join(f"{e:.1f},{n:.1f}" for e, n in est.region_polygon_en)))
 
     def focus_mac(self) -> str | None:
         if self.config.focus_mac is not None:
@@ -367,7 +382,7 @@ class Mission:
         mean, std = self.planner.posterior_maps(mac, grid)
         est = self.planner.estimates[mac]
         self.snapshots.append(Snapshot(t_s, self.planner.n_measurements(mac), mean.reshape(g, g), std.reshape(g, g),
-                                       (est.east_m, est.north_m)))
+                                       (est.east_m, est.north_m), "rssi" if self.config.bayes is None else "position"))
 
     # ----------------------------------------------------------------- status
     @property

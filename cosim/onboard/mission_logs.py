@@ -16,6 +16,7 @@ TRACK_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "east_m", "north_m", "up_
                  "airspeed_mps", "mode", "battery_pct", "energy_used_wh", "phase")
 PACKET_COLUMNS = ("t_s", "mac", "rssi_dbm", "seq", "channel", "east_m", "north_m", "up_m")
 ESTIMATE_COLUMNS = ("t_s", "mac", "east_m", "north_m", "n_measurements", "converged")
+REGION_COLUMNS = ("t_s", "mac", "region90_m2", "polygon_en")  # polygon: "e,n e,n ..." counter-clockwise
 
 
 class _CsvLog:
@@ -37,16 +38,19 @@ class _CsvLog:
 
 
 class MissionLogs:
-    """Opens the CSV logs in `out_dir`; `close()` is idempotent."""
+    """Opens the CSV logs in `out_dir`; `close()` is idempotent. regions: also `regions.csv`, the 90 %
+    credible region of every estimate (a locator that gives one)."""
 
-    def __init__(self, out_dir: Path, flush_rows: bool = True):
+    def __init__(self, out_dir: Path, flush_rows: bool = True, regions: bool = False):
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.out_dir = out_dir
         self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS, flush_rows)
         self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows)
         self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows)
+        self.regions = _CsvLog(out_dir / "regions.csv", REGION_COLUMNS, flush_rows) if regions else None
 
     def close(self) -> None:
-        for log in (self.track, self.packets, self.estimates):
-            log.close()
+        for log in (self.track, self.packets, self.estimates, self.regions):
+            if log is not None:
+                log.close()

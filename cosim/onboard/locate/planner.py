@@ -162,7 +162,8 @@ class Decision:
 
 @dataclass(frozen=True)
 class Estimate:
-    """Where a device is believed to be, at t_s (s): east_m, north_m; from n_measurements."""
+    """Where a device is believed to be, at t_s (s): east_m, north_m; from n_measurements.
+    region_m2, region_polygon_en: its 90 % credible region, where the model gives one."""
 
     t_s: float
     east_m: float
@@ -170,6 +171,8 @@ class Estimate:
     n_measurements: int
     converged: bool
     peak_rssi_dbm: float = float("nan")  # posterior mean at the estimate
+    region_m2: float | None = None
+    region_polygon_en: tuple[tuple[float, float], ...] | None = None
 
 
 @dataclass
@@ -218,6 +221,7 @@ class Planner:
         self._pos: tuple[float, float] | None = None
         self._track: list[tuple[float, float]] = []  # positions every ~25 m, for the no-data fallback
         self._center: tuple[float, float] | None = None
+        self._radius = float(params.loiter_radius_m)
         self._t_reached: float | None = None
         self._t_circle = -np.inf  # when the current loiter point was chosen
         self._fresh: set[str] = set()  # MACs heard since the current point was reached
@@ -249,8 +253,8 @@ class Planner:
         if self._phase == "scan":
             self._phase = "search"
 
-    def on_position(self, t_s: float, east_m: float, north_m: float) -> None:
-        """The vehicle's filtered position at t_s (s), ENU m. Frequent."""
+    def on_position(self, t_s: float, east_m: float, north_m: float, up_m: float | None = None) -> None:
+        """The vehicle's filtered position at t_s (s), ENU m (up_m: height above home). Frequent."""
         if not (math.isfinite(t_s) and math.isfinite(east_m) and math.isfinite(north_m)):
             return self._reject("position_non_finite")
         if t_s < self._t_pos:
@@ -272,11 +276,23 @@ class Planner:
             self._record_silence(t_s)
         if self._center is not None and self._t_reached is None:
             d = math.hypot(east_m - self._center[0], north_m - self._center[1])
-            if d <= self.params.loiter_radius_m + self.params.reach_margin_m:
+            if d <= self._radius + self.params.reach_margin_m:
                 self._t_reached = t_s
 
-    def on_measurement(self, t_s: float, mac: str, rssi_dbm: float, east_m: float, north_m: float) -> None:
-        """A frame from `mac` with rssi_dbm, heard at t_s where the drone was (east_m, north_m)."""
+    def on_flight_state(self, **state) -> None:
+        """Wind, energy and home as the mission knows them (a planner that costs loiters reads them)."""
+
+    def on_measurement(self, t_s: float, mac: str, rssi_dbm: float, east_m: float, north_m: float,
+                       up_m: float | None = None) -> None:
+        """A frame from `mac` with rssi_dbm, heard at t_s where the drone was (east_m, north_m, up_m)."""
+        accepted = self._accept_measurement(t_s, mac, rssi_dbm, east_m, north_m)
+        if accepted is not None:
+            self._store_measurement(mac, *accepted, up_m)
+            if self._t_reached is not None and accepted[0] >= self._t_reached:
+                self._fresh.add(mac)
+
+    def _accept_measurement(self, t_s, mac, rssi_dbm, east_m, north_m):
+        """(t_s, rssi_dbm, east_m, north_m) as floats, or None (counted in `rejected`)."""
         if not isinstance(mac, str) or not mac:
             return self._reject("mac_invalid")
         try:
@@ -298,6 +314,10 @@ class Planner:
             return self._reject("mac_not_in_list")
         self._start_clock(t_s)
         self._t_meas = t_s
+        return t_s, rssi_dbm, east_m, north_m
+
+    def _store_measurement(self, mac: str, t_s: float, rssi_dbm: float, east_m: float, north_m: float,
+                           up_m: float | None) -> None:
         dev = self._devices.get(mac)
         if dev is None:
             dev = self._devices[mac] = _Device(self._model_factory(self.hyper, self.params.prior_mean_dbm))
@@ -311,8 +331,6 @@ class Planner:
         dev.last_meas_t_s = t_s
         dev.quiet_since_t_s = t_s
         dev.n_real += 1
-        if self._t_reached is not None and t_s >= self._t_reached:
-            self._fresh.add(mac)
 
     def _add_pseudo(self, dev: _Device, t_s: float, east_m: float, north_m: float) -> None:
         """One censored reading: silence_dbm at (east_m, north_m), heard nothing for silence_s."""
@@ -334,7 +352,7 @@ class Planner:
     # ------------------------------------------------------------ decisions
     def _open(self) -> list[str]:
         """F: devices with data not yet located (allow-list order, else most data first)."""
-        macs = [m for m, d in self._devices.items() if not d.located and d.gp.n > 0]
+        macs = [m for m, d in self._devices.items() if not d.located and d.n_real > 0]
         if self.params.macs is not None:
             order = {m: i for i, m in enumerate(self.params.macs)}
             return sorted(macs, key=lambda m: order[m])
@@ -481,14 +499,15 @@ class Planner:
             ei = np.where(far, ei, -1.0)
         return cands[int(np.argmax(ei))]
 
-    def _circle(self, t_s: float, center, reason: str, mac: str | None) -> Decision:
+    def _circle(self, t_s: float, center, reason: str, mac: str | None, radius_m: float | None = None) -> Decision:
         c = (float(center[0]), float(center[1]))
+        self._radius = float(radius_m or self.params.loiter_radius_m)
         self._center, self._t_reached, self._t_circle = c, None, float(t_s)
         if self._pos is not None and np.hypot(self._pos[0] - c[0], self._pos[1] - c[1]) <= (
-                self.params.loiter_radius_m + self.params.reach_margin_m):
+                self._radius + self.params.reach_margin_m):
             self._t_reached = t_s
         self._fresh = set()
-        d = Decision("circle", float(t_s), c, float(self.params.loiter_radius_m), reason, mac)
+        d = Decision("circle", float(t_s), c, self._radius, reason, mac)
         self.decisions.append(d)
         return d
 
