@@ -334,6 +334,8 @@ def _bayes(sec: Section) -> BayesParams:
         min_frames=sec.number("min_frames", d.min_frames, lo=1, hi=10000, integer=True),
         margin_m=sec.number("margin_m", d.margin_m, lo=0, hi=5000, lo_open=True),
         radius_factors=tuple(float(f) for f in factors),
+        acquisition=sec.choice("acquisition", ("information", "variance"), d.acquisition),
+        ring_centres=sec.number("ring_centres", d.ring_centres, lo=0, hi=64, integer=True),
         rhythm_prior_s=sec.number("rhythm_prior_s", d.rhythm_prior_s, lo=0.1, hi=3600),
         block_m=None if block is None else sec.number("block_m", lo=1, hi=5000),
     )

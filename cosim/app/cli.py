@@ -13,6 +13,8 @@ from cosim.errors import UserError
 COMMANDS = {
     "run": ("cosim.app.commands", "run_arguments", "run_main", "fly one closed-loop mission and write a run folder"),
     "batch": ("cosim.app.commands", "batch_arguments", "batch_main", "Monte Carlo over seeds: batch.json and figures"),
+    "compare": ("cosim.app.compare", "add_arguments", "main",
+                "both methods on the same seeds: a paired table and one error-vs-time figure"),
     "check": ("cosim.app.commands", "check_arguments", "check_main", "validate a scenario and run the endurance budget"),
     "vehicle": ("cosim.app.commands", "vehicle_arguments", "vehicle_main",
                 "serve the simulated aircraft as an ArduPlane-compatible MAVLink vehicle in real time"),

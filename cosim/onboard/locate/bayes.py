@@ -36,12 +36,13 @@ planner reasons with.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 from scipy.linalg import solve_triangular
-from scipy.special import log_ndtr, logsumexp
+from scipy.special import ndtr
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from cosim.onboard.locate.area import Area
@@ -49,11 +50,23 @@ from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.silence import thinning_fit
 
 SUPPORT_NATS = 14.0  # cells this far below the peak carry < 1e-6 of its density
-FINE = 4  # fine cells per coarse cell side
-BETA_NODES = 3  # Gauss-Hermite nodes per axis of the path-loss parameters (P0, n)
-_XI, _WI = np.polynomial.hermite_e.hermegauss(BETA_NODES)
-_NODES = [(x1, x2) for x1 in _XI for x2 in _XI]
-_LOG_W = [math.log(w1 * w2 / (2.0 * math.pi)) for w1 in _WI for w2 in _WI]
+FINE = 4  # fine cells per coarse cell side, at most
+MAX_FINE_POINTS = 4000  # in the box of the support: the 90 % region gets a few hundred
+# Nodes (standard normal, 2-D) and log weights integrating the path-loss parameters (P0, n).
+_R3 = math.sqrt(3.0)
+_NODES = tuple(zip(((0.0, 0.0), (_R3, 0.0), (-_R3, 0.0), (0.0, _R3), (0.0, -_R3)),
+                   (math.log(1 / 3),) + (math.log(1 / 6),) * 4))
+# The silence term is re-evaluated when SILENCE_EVERY_S of flight has passed or the frames
+# heard grew by SILENCE_GROWTH since it was: it moves slowly, and it costs most.
+SILENCE_EVERY_S = 30.0
+SILENCE_GROWTH = 1.5
+REFRESH_EVERY = 8  # every so many evaluations, silence is evaluated over all the frames' support
+DECIMATE_ABOVE = 1600  # core boxes of more cells get the silence on every other row and column
+CORE_NATS = 6.0  # cells this close to the peak are the core (a normal posterior holds 99.75 % there)
+TAIL_STEP = 4
+KRIGING_NEIGHBOURS = 12
+NEAR_M = 300.0  # blocks farther than this from the support box are evaluated FAR_STEP_M apart
+FAR_STEP_M = 100.0
 
 
 @dataclass(frozen=True)
@@ -133,14 +146,38 @@ class PosteriorView:
         return self.points[uniq], counts / counts.sum()
 
 
-def geometric_median(points: np.ndarray, weights: np.ndarray, iters: int = 30) -> np.ndarray:
+@dataclass(frozen=True)
+class _Kriged:
+    """Per block: neighbour frame indices (K, k), kriging weights (K, k), conditional shadowing
+    variance (K,), and the neighbours' RSSI (K, k)."""
+
+    idx: np.ndarray
+    w: np.ndarray
+    v0: np.ndarray
+    y: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.y is None:
+            object.__setattr__(self, "y", np.zeros_like(self.w))
+
+    def __getitem__(self, mask) -> "_Kriged":
+        return _Kriged(self.idx[mask], self.w[mask], self.v0[mask], self.y[mask])
+
+
+def _combine_nodes(sums: np.ndarray) -> np.ndarray:
+    """log of the weighted sum over integration nodes of exp(node sums): (nodes, N) -> (N,)."""
+    top = sums.max(axis=0)
+    return top + np.log(np.exp(sums - top).sum(axis=0))
+
+
+def geometric_median(points: np.ndarray, weights: np.ndarray, iters: int = 30, tol_m: float = 0.05) -> np.ndarray:
     """Weiszfeld's iteration from the mean: the point minimising the expected distance."""
     x = weights @ points
     for _ in range(iters):
         d = np.maximum(np.hypot(*(points - x).T), 1e-6)
         w = weights / d
         x_new = w @ points / w.sum()
-        if np.hypot(*(x_new - x)) < 1e-3:
+        if np.hypot(*(x_new - x)) < tol_m:
             return x_new
         x = x_new
     return x
@@ -163,7 +200,6 @@ def highest_density_region(points: np.ndarray, weights: np.ndarray, cell_m: floa
 class DevicePosterior:
     """One device's posterior. `add(rssi, e, n, up)` per frame heard; `evaluate(blocks)` -> PosteriorView.
 
-    blocks: the device's silent blocks (centres (K, 2), up (K,), expected missed scans (K,)).
     """
 
     def __init__(self, area: Area, model: RadioModel, grid: Grid, margin_prior: float = 0.25):
@@ -190,6 +226,10 @@ class DevicePosterior:
         self._s11 = self._s1y = 0.0
         self._tree: cKDTree | None = None
         self._tree_n = 0
+        self._sil: np.ndarray | None = None  # the last silence term on the grid
+        self._sil_t, self._sil_n = -math.inf, 0  # when, and on how many frames, it was evaluated
+        self._t_first = math.inf  # when the silence term was first evaluated
+        self._evals = 0
 
     # ---------------------------------------------------------------- frames
     def _grow(self) -> None:
@@ -247,86 +287,186 @@ class DevicePosterior:
         ll = 0.5 * (h0 * b0 + h1 * b1) - 0.5 * np.log(det)
         return ll, np.stack([b0, b1]), np.stack([s00, s01, s11])
 
-    def _kriging(self, centres: np.ndarray):
-        """Per block: neighbour frames and the weights that krige the shadowing from them."""
+    def _kriging(self, centres: np.ndarray) -> "_Kriged":
+        """The weights that krige the shadowing at each block from the frames heard near it.
+
+        The KRIGING_NEIGHBOURS nearest frames within three decorrelation distances: with an
+        exponential covariance the nearest screen the rest (Stein 1999, the screening effect).
+        A missing neighbour gets weight 0, so all blocks solve as one stacked system."""
         m = self.model
+        K = len(centres)
+        if self.n == 0 or K == 0:
+            return _Kriged(np.zeros((K, 1), int), np.zeros((K, 1)), np.full(K, m.shadowing_sigma_db**2))
         if self._tree is None or self._tree_n != self.n:
-            self._tree = cKDTree(self._r[: self.n]) if self.n else None
+            self._tree = cKDTree(self._r[: self.n])
             self._tree_n = self.n
-        out = []
-        radius = 3.0 * m.decorrelation_m
-        near = self._tree.query_ball_point(centres, radius) if self._tree is not None else [[] for _ in centres]
-        for c, nb in zip(centres, near):
-            if not nb:
-                out.append(None)
-                continue
-            nb = np.asarray(nb)
-            r = self._r[nb]
-            cnn = m.shadow_cov(np.hypot(r[:, None, 0] - r[None, :, 0], r[:, None, 1] - r[None, :, 1]))
-            cnn[np.diag_indices_from(cnn)] += m.nugget_var
-            k = m.shadow_cov(np.hypot(r[:, 0] - c[0], r[:, 1] - c[1]))
-            w = np.linalg.solve(cnn, k)
-            out.append((nb, w, m.shadowing_sigma_db**2 - float(w @ k), float(w.sum()), float(w @ self._y[nb])))
-        return out
+        k_nb = min(KRIGING_NEIGHBOURS, self.n)
+        dist, idx = self._tree.query(centres, k=k_nb, distance_upper_bound=3.0 * m.decorrelation_m)
+        dist, idx = dist.reshape(K, k_nb), idx.reshape(K, k_nb)
+        ok = np.isfinite(dist)
+        idx = np.where(ok, idx, 0)
+        r = self._r[idx]  # (K, k, 2)
+        c = m.shadow_cov(np.hypot(r[:, :, None, 0] - r[:, None, :, 0], r[:, :, None, 1] - r[:, None, :, 1]))
+        both = ok[:, :, None] & ok[:, None, :]
+        eye = np.eye(k_nb, dtype=bool)[None]
+        c = np.where(both, c, 0.0) + np.where(eye, np.where(ok[:, :, None], m.nugget_var, 1.0), 0.0)
+        kv = np.where(ok, m.shadow_cov(dist), 0.0)
+        w = np.linalg.solve(c, kv[:, :, None])[:, :, 0]
+        return _Kriged(idx, w, m.shadowing_sigma_db**2 - (w * kv).sum(axis=1), self._y[idx])
 
     def log_silence(self, blocks, cells: np.ndarray, beta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """log P(every silent block's scans all missed | x) at `cells`.
 
         beta = (P0, n) is common to all blocks: a weak phone explains every silence at once.
-        So it is integrated jointly, over Gauss-Hermite nodes of its posterior given x
-        (BETA_NODES per axis), not block by block (which would multiply the blocks'
-        marginal miss probabilities and overstate the silence)."""
+        So it is integrated jointly, over nodes of its posterior given x, not block by block
+        (which would multiply the blocks' marginal miss probabilities and overstate the
+        silence)."""
+        kriged = self._kriging(blocks[0])
+        return _combine_nodes(self._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells]))
+
+    def _node_sums(self, blocks, kriged, cells: np.ndarray, beta: np.ndarray, sigma: np.ndarray,
+                   joint: bool = True) -> np.ndarray:
+        """(nodes, N): per integration node of beta, the sum over blocks of log P(missed).
+        kriged: the blocks' kriging from the frames heard (`_kriging`). joint=False: beta's spread
+        folded into each block instead (every node then holds the same sum)."""
         centres, up, m_scans = blocks
         model = self.model
         if len(centres) == 0:
-            return np.zeros(len(cells))
+            return np.zeros((len(_NODES), len(cells)))
         xy = self.xy[cells]
         g = model.log_distance(xy[None, :, 0] - centres[:, None, 0], xy[None, :, 1] - centres[:, None, 1],
                                (up - model.phone_height_m)[:, None])  # (K, N)
-        K = len(centres)
-        f0, cy, v0 = np.ones(K), np.zeros(K), np.full(K, model.shadowing_sigma_db**2)
-        for k, kr in enumerate(self._kriging(centres)):
-            if kr is not None:
-                nb, w, v0[k], sw, cy[k] = kr
-                f0[k] = 1.0 - sw
-                g[k] -= w @ self._g[nb][:, cells]
+        f0, cy, v0 = 1.0 - kriged.w.sum(axis=1), (kriged.w * kriged.y).sum(axis=1), kriged.v0
+        if self.n:
+            g -= np.einsum("kj,kjn->kn", kriged.w, self._g[kriged.idx[:, :, None], cells[None, None, :]])
         z, s = thinning_fit(m_scans)
         sd1 = model.miss_sd_db
         thresh = (model.detect_centre_dbm - cy + z * sd1)[:, None]  # (K, 1)
-        scale = np.sqrt((s * sd1) ** 2 + v0)[:, None]
-        floor = -np.asarray(m_scans, float)[:, None]
-        rest = np.log1p(-np.exp(floor))
-        # beta | x ~ N(beta, Sigma): nodes beta + chol(Sigma) xi
+        var0 = ((s * sd1) ** 2 + v0)[:, None]
+        m = np.asarray(m_scans, float)[:, None]
+        floor, reach = np.exp(-m), -np.expm1(-m)  # P = floor + reach * Phi(u)
+        # beta | x ~ N(beta, Sigma): the degree-3 cubature of a 2-D normal (the unscented
+        # transform with kappa = 1) in Sigma's Cholesky basis. Three nodes along its major
+        # axis alone, the minor axis's variance folded into each block, lost 5 points of
+        # coverage of the credible regions; nine Gauss-Hermite nodes gained none.
+        if not joint:
+            # The tail: beta's spread folded into each block (cheaper, and slightly overconfident,
+            # which only matters where the posterior has mass).
+            f = f0[:, None]
+            var = var0 + f * f * sigma[0][None, :] - 2.0 * f * g * sigma[1][None, :] + g * g * sigma[2][None, :]
+            u = (thresh - f * beta[0][None, :] + g * beta[1][None, :]) / np.sqrt(var)
+            total = np.log(floor + reach * ndtr(u)).sum(axis=0)
+            return np.stack([lw + total for _, lw in _NODES])
         a = np.sqrt(sigma[0])
         b = sigma[1] / a
         c = np.sqrt(np.maximum(sigma[2] - b * b, 0.0))
-        out = []
-        for (x1, x2), lw in zip(_NODES, _LOG_W):
-            b0 = beta[0] + a * x1
-            b1 = beta[1] + b * x1 + c * x2
-            mean = f0[:, None] * b0[None, :] - g * b1[None, :]
-            out.append(lw + np.logaddexp(floor, rest + log_ndtr((thresh - mean) / scale)).sum(axis=0))
-        return logsumexp(np.stack(out), axis=0)
+        inv_sd = 1.0 / np.sqrt(var0)
+        u0 = (thresh - f0[:, None] * beta[0][None, :] + g * beta[1][None, :]) * inv_sd
+        du1 = (f0[:, None] * a[None, :] - g * b[None, :]) * inv_sd  # d u / d xi1, with a minus sign
+        du2 = -(g * c[None, :]) * inv_sd
+        return np.stack([lw + np.log(floor + reach * ndtr(u0 - x1 * du1 - x2 * du2)).sum(axis=0)
+                         for (x1, x2), lw in _NODES])
 
-    def evaluate(self, blocks=None) -> PosteriorView:
+    def silence_due(self, t_s: float) -> bool:
+        """Is the silence term stale: SILENCE_EVERY_S old (less early on: a quarter of the time
+        since the device was first heard, at least 5 s), or the frames SILENCE_GROWTH times more?"""
+        if self._sil is None:
+            return True
+        every = min(SILENCE_EVERY_S, max(5.0, 0.25 * (t_s - self._t_first)))
+        return t_s - self._sil_t >= every or self.n >= SILENCE_GROWTH * self._sil_n
+
+    def evaluate(self, blocks: Callable[[], tuple] | None = None, t_s: float = math.inf) -> PosteriorView:
+        """The posterior now. blocks() gives the silent blocks (centres (K, 2), up (K,), expected
+        missed scans (K,)); it is called only when the silence term is due (silence_due)."""
         ll, beta, sigma = self.path_loss_fit()
         lp = self.log_prior + ll
-        if blocks is not None and len(blocks[0]):
-            # Silence is evaluated where the frames heard leave mass; elsewhere it can only lower
-            # what is already negligible.
-            cells = np.flatnonzero(lp > lp.max() - SUPPORT_NATS - 10.0)
-            lp_cells = lp[cells] + self.log_silence(blocks, cells, beta[:, cells], sigma[:, cells])
-            lp = np.full_like(lp, -np.inf)
-            lp[cells] = lp_cells
-            lp = np.maximum(lp, lp_cells.max() - 60.0)  # a floor keeps the spline finite
+        if blocks is not None:
+            if self.silence_due(t_s):
+                self._silence_everywhere(blocks(), lp, beta, sigma)
+                self._sil_t, self._sil_n = t_s, self.n
+                self._t_first = min(self._t_first, t_s)
+            if self._sil is not None:
+                lp = lp + self._sil
+                lp = np.maximum(lp, lp.max() - 60.0)  # a floor keeps the spline finite
         return self._view(lp.reshape(self.grid.ny, self.grid.nx))
+
+    def _silence_everywhere(self, blocks, lp_heard: np.ndarray, beta, sigma) -> None:
+        """The silence log-likelihood on the grid (self._sil), -inf where it leaves no mass.
+
+        Evaluated where the frames heard and the last silence leave mass (silence only
+        lowers a cell; every REFRESH_EVERY evaluations, wherever the frames alone leave
+        mass), on every other row and column of a large support box, bilinear between
+        (the silence term is smooth at the cell scale: the drone flies 80 m up). In
+        between, frames update the rest of the posterior exactly."""
+        g = self.grid
+        if len(blocks[0]) == 0:
+            self._sil = np.zeros(len(lp_heard))
+            return
+        if self._evals % REFRESH_EVERY == 0 or self._sil is None:
+            guess = lp_heard
+        else:
+            guess = lp_heard + np.where(np.isfinite(self._sil), self._sil, -np.inf)
+        self._evals += 1
+        top = guess.max()
+        keep = guess > top - SUPPORT_NATS - 6.0
+        out = np.full(len(lp_heard), -np.inf)
+        # The core, where the mass is, gets the silence cell by cell (every other cell in a
+        # large box); the tail, which only needs to stay negligible, a lattice TAIL_STEP apart.
+        core = guess > top - CORE_NATS
+        kriged = self._kriging(blocks[0])
+        for cells, coarse in ((core, False), (keep & ~core, True)):
+            if cells.any():
+                rows, cols = np.divmod(np.flatnonzero(cells), g.nx)
+                out[rows * g.nx + cols] = self._silence_at(blocks, kriged, rows, cols, coarse, beta, sigma)
+        self._sil = out
+
+    def _silence_at(self, blocks, kriged, rows, cols, coarse: bool, beta, sigma) -> np.ndarray:
+        g = self.grid
+        r0, r1, c0, c1 = rows.min(), rows.max(), cols.min(), cols.max()
+        step = TAIL_STEP if coarse else 2 if (r1 - r0 + 1) * (c1 - c0 + 1) > DECIMATE_ABOVE else 1
+        # Blocks far from the box vary slowly over it: a lattice FAR_STEP_M apart does for them.
+        centres = blocks[0]
+        bx0, bx1 = g.x0 + c0 * g.cell_m, g.x0 + (c1 + 1) * g.cell_m
+        by0, by1 = g.y0 + r0 * g.cell_m, g.y0 + (r1 + 1) * g.cell_m
+        d_box = np.hypot(np.maximum(0, np.maximum(bx0 - centres[:, 0], centres[:, 0] - bx1)),
+                         np.maximum(0, np.maximum(by0 - centres[:, 1], centres[:, 1] - by1)))
+        near = d_box <= NEAR_M
+        sums = np.zeros((len(_NODES), len(rows)))
+        for mask, st in ((near, step), (~near, max(step, int(round(FAR_STEP_M / g.cell_m))))):
+            if mask.any():
+                sub = tuple(b[mask] for b in blocks)
+                sums += self._node_sums_on(sub, kriged[mask], rows, cols, (r0, r1, c0, c1), st, beta, sigma,
+                                           joint=not coarse)
+        return _combine_nodes(sums)
+
+    def _node_sums_on(self, blocks, kriged, rows, cols, box, step: int, beta, sigma, joint: bool) -> np.ndarray:
+        """Node sums at the support cells (rows, cols), from a lattice `step` cells apart, bilinear."""
+        g = self.grid
+        r0, r1, c0, c1 = box
+        rr = np.unique(np.r_[np.arange(r0, r1 + 1, step), r1])
+        cc = np.unique(np.r_[np.arange(c0, c1 + 1, step), c1])
+        cells = (rr[:, None] * g.nx + cc[None, :]).ravel()
+        sums = self._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells], joint)
+        if step == 1:
+            pos = {c: i for i, c in enumerate(cells)}
+            return sums[:, [pos[c] for c in rows * g.nx + cols]]
+        # bilinear in index space on the (possibly uneven at its last row/column) lattice
+        ir = np.clip(np.searchsorted(rr, rows, side="right") - 1, 0, max(len(rr) - 2, 0))
+        ic = np.clip(np.searchsorted(cc, cols, side="right") - 1, 0, max(len(cc) - 2, 0))
+        ir1, ic1 = np.minimum(ir + 1, len(rr) - 1), np.minimum(ic + 1, len(cc) - 1)
+        fr = np.where(ir1 > ir, (rows - rr[ir]) / np.maximum(rr[ir1] - rr[ir], 1), 0.0)
+        fc = np.where(ic1 > ic, (cols - cc[ic]) / np.maximum(cc[ic1] - cc[ic], 1), 0.0)
+        s = sums.reshape(len(_NODES), len(rr), len(cc))
+        return ((1 - fr) * (1 - fc) * s[:, ir, ic] + (1 - fr) * fc * s[:, ir, ic1]
+                + fr * (1 - fc) * s[:, ir1, ic] + fr * fc * s[:, ir1, ic1])
 
     def _view(self, lp: np.ndarray) -> PosteriorView:
         g = self.grid
         rows, cols = np.nonzero(lp > lp.max() - SUPPORT_NATS)
         r0, r1 = max(rows.min() - 1, 0), min(rows.max() + 1, g.ny - 1)
         c0, c1 = max(cols.min() - 1, 0), min(cols.max() + 1, g.nx - 1)
-        fine = FINE if (r1 - r0 + 1) * (c1 - c0 + 1) * FINE**2 <= 40000 else 2
+        box = (r1 - r0 + 1) * (c1 - c0 + 1)
+        fine = next((f for f in range(FINE, 1, -1) if box * f * f <= MAX_FINE_POINTS), 1)
         fr = r0 - 0.5 + (np.arange((r1 - r0 + 1) * fine) + 0.5) / fine
         fc = c0 - 0.5 + (np.arange((c1 - c0 + 1) * fine) + 0.5) / fine
         RR, CC = np.meshgrid(fr, fc, indexing="ij")
@@ -334,6 +474,8 @@ class DevicePosterior:
         flp = ndimage.map_coordinates(coeffs, [RR.ravel(), CC.ravel()], order=3, mode="nearest", prefilter=False)
         pts = np.stack([g.x0 + (CC.ravel() + 0.5) * g.cell_m, g.y0 + (RR.ravel() + 0.5) * g.cell_m], axis=1)
         top = flp.max()
+        keep = flp > top - SUPPORT_NATS - 4.0  # the rest holds < 1e-7 of the mass
+        flp, pts = flp[keep], pts[keep]
         w = np.exp(flp - top)
         s = w.sum()
         w /= s

@@ -36,7 +36,8 @@ from cosim.onboard.energy import leg, leg_energy_wh
 from cosim.onboard.locate import acquisition as acq
 from cosim.onboard.locate.area import Area
 from cosim.onboard.locate.bayes import DevicePosterior, Grid, PosteriorView
-from cosim.onboard.locate.information import POINTS, circle_points, expected_information
+from cosim.onboard.locate.information import (POINTS, circle_points, expected_information,
+                                              expected_variance_reduction, pairwise_distances)
 from cosim.onboard.locate.planner import Decision, Estimate, Planner, PlannerParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.rhythm import ProbeRhythm
@@ -60,12 +61,14 @@ class BayesParams:
     margin_m: float = 100.0
     margin_prior: float = 0.25
     radius_factors: tuple[float, ...] = (1.0, 1.6, 2.5)
-    n_particles: int = 64
-    n_posterior_centres: int = 24
-    n_random_centres: int = 12
+    n_particles: int = 32
+    n_posterior_centres: int = 16
+    n_random_centres: int = 8
+    ring_centres: int = 8  # candidate centres on a ring around each open device's estimate
     rhythm_prior_s: float = 30.0
     block_m: float | None = None
     estimate_every_s: float = 10.0
+    acquisition: str = "variance"  # variance (m^2) | information (nats), per second of flight
     home_factor: float = 1.5  # as ReserveRule: the way home costs more than cruise
     margin_s: float = 60.0
 
@@ -77,12 +80,14 @@ class BayesParams:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
+        if self.acquisition not in ("information", "variance"):
+            bad("acquisition", "must be 'information' or 'variance'")
         if not 0 < self.margin_prior <= 1:
             bad("margin_prior", "must be in (0, 1]")
-        if not self.radius_factors or any(not (isinstance(f, (int, float)) and 1.0 <= f <= 10.0)
+        if not self.radius_factors or any(isinstance(f, bool) or not (isinstance(f, (int, float)) and 1.0 <= f <= 10.0)
                                           for f in self.radius_factors):
             bad("radius_factors", "must be a non-empty list of factors in [1, 10]")
-        for key, lo in (("min_frames", 1), ("n_particles", 4), ("n_posterior_centres", 1), ("n_random_centres", 0)):
+        for key, lo in (("min_frames", 1), ("n_particles", 4), ("n_posterior_centres", 1), ("n_random_centres", 0), ("ring_centres", 0)):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 bad(key, f"must be an integer >= {lo}")
@@ -97,7 +102,7 @@ class _BayesDevice:
     frames: list[tuple[float, float, float, float, float]] = field(default_factory=list)  # t, rssi, e, n, up
     located: bool = False
     view: PosteriorView | None = None
-    view_key: tuple | None = None
+    view_key: int | None = None  # the frames it was evaluated on
     estimate_view: PosteriorView | None = None  # the posterior the current estimate was read from
     t_region_below_s: float | None = None  # first time the 90 % region was below region_m2
 
@@ -164,13 +169,12 @@ class BayesPlanner(Planner):
         return centres, up, expo / tau
 
     def view(self, mac: str, t_s: float | None = None) -> PosteriorView:
-        """The device's posterior now (cached until a frame arrives or the track grows by 5 s)."""
+        """The device's posterior now (cached until a frame arrives or the silence term is due)."""
         dev = self._devices[mac]
         t = self._t_pos if t_s is None else t_s
-        key = (dev.n_real, round(t / 5.0))
-        if dev.view is None or dev.view_key != key:
-            dev.view = dev.posterior.evaluate(self._blocks(dev, t))
-            dev.view_key = key
+        if dev.view is None or dev.view_key != dev.n_real or dev.posterior.silence_due(t):
+            dev.view = dev.posterior.evaluate(lambda: self._blocks(dev, t), t)
+            dev.view_key = dev.n_real
         return dev.view
 
     def _update_estimate(self, mac: str, t_s: float, *_) -> None:
@@ -225,11 +229,17 @@ class BayesPlanner(Planner):
     def _candidates(self, active: list[str]) -> tuple[np.ndarray, np.ndarray]:
         b, a = self.bayes, self.area
         parts = [acq.uniform_candidates(self.rng, a.width_m, a.height_m, b.n_random_centres)]
+        ring = np.exp(2j * np.pi * np.arange(b.ring_centres) / b.ring_centres)
         for mac in active:
             v = self._devices[mac].view
             pts, w = v.particles(self.rng, b.n_posterior_centres)
+            est = self.estimates[mac]
             parts.append(pts)
-            parts.append(np.asarray([self.estimates[mac].east_m, self.estimates[mac].north_m])[None])
+            parts.append(np.asarray([est.east_m, est.north_m])[None])
+            # Circles around the estimate, to hear the phone from the sides not flown yet: a
+            # posterior leans on the geometry it was given, and its particles sit where it leans.
+            r = 2.0 * self.params.loiter_radius_m + math.sqrt(est.region_m2 / math.pi)
+            parts.append(np.column_stack([est.east_m + r * ring.real, est.north_m + r * ring.imag]))
         if self._pos is not None:
             parts.append(np.asarray(self._pos)[None])
         centres = a.clip(np.vstack(parts))
@@ -254,12 +264,16 @@ class BayesPlanner(Planner):
         power = f.get("power_w")
         check = power is not None and "remaining_wh" in f and "reserve_wh" in f and "home_en" in f
         cost, ok = np.empty(len(centres)), np.ones(len(centres), bool)
-        ring = circle_points(centres, radii)
+        # Once round takes the same time wherever the circle is: one sum of chords per radius.
+        rounds = {}
+        for r in np.unique(radii):
+            ring = circle_points(np.zeros((1, 2)), np.array([r]))[0]
+            rounds[r] = sum(leg(ring[k], ring[(k + 1) % POINTS], va, wind)[0] for k in range(POINTS))
         for i, (c, r) in enumerate(zip(centres, radii)):
             d = math.hypot(pos[0] - c[0], pos[1] - c[1])
             entry = c if d <= r else c + (np.asarray(pos) - c) * (r / d)
             t_go, _ = leg(pos, entry, va, wind)
-            t_round = sum(leg(ring[i, k], ring[i, (k + 1) % POINTS], va, wind)[0] for k in range(POINTS))
+            t_round = rounds[r]
             cost[i] = t_go + t_round
             if check:
                 e = (leg_energy_wh(pos, entry, va, wind, power) + power * t_round / 3600.0
@@ -279,8 +293,10 @@ class BayesPlanner(Planner):
             pts, w = dev.view.particles(self.rng, self.bayes.n_particles)
             _, beta, _ = dev.posterior.path_loss_fit(self._cells_of(pts))
             scans = 2.0 * np.pi * radii / va / POINTS / dev.rhythm.interval_s()
-            gain += expected_information(pts, w, beta, self.bayes.radio, places, self._up, scans,
-                                         self._new_shadow_fraction(places, dev))
+            d = pairwise_distances(pts, beta, self.bayes.radio, places, self._up, scans,
+                                   self._new_shadow_fraction(places, dev))
+            gain += (expected_information(d, w) if self.bayes.acquisition == "information"
+                     else expected_variance_reduction(d, w, pts))
         if timeout and self._center is not None:
             # The silence here is in the posterior now; do not wait at the same circle again.
             near = np.hypot(centres[:, 0] - self._center[0], centres[:, 1] - self._center[1]) < self._radius

@@ -34,9 +34,10 @@ def crb_rms_m(phone_en, rx_enu: np.ndarray, exponent: float, shadowing_sigma_db:
     h = np.hypot(rx[:, None, 0] - rx[None, :, 0], rx[:, None, 1] - rx[None, :, 1])
     C = shadowing_sigma_db**2 * np.exp(-h / max(decorrelation_m, 1e-9)) + white_var_db2 * np.eye(len(rx))
     fim = J.T @ np.linalg.solve(C, J)
-    try:
-        bound = np.linalg.inv(fim)[:2, :2]
-    except np.linalg.LinAlgError:
+    # A geometry that cannot separate the unknowns (all frames at one range: P0 and n trade
+    # off exactly) has a singular information matrix; rounding decides whether inv() notices.
+    if np.linalg.cond(fim) > 1e12:
         return math.inf
+    bound = np.linalg.inv(fim)[:2, :2]
     tr = float(np.trace(bound))
     return math.sqrt(tr) if tr > 0 and math.isfinite(tr) else math.inf

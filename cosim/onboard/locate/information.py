@@ -28,8 +28,6 @@ kriging variance; the cost in seconds is the planner's.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import logsumexp
-
 from cosim.onboard.locate.radio_model import RadioModel
 
 POINTS = 8
@@ -42,15 +40,13 @@ def circle_points(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return centres[:, None, :] + radii[:, None, None] * ring[None]
 
 
-def expected_information(particles: np.ndarray, weights: np.ndarray, beta: np.ndarray, model: RadioModel,
-                         places: np.ndarray, up_m: float, scans_per_place: np.ndarray,
-                         new_shadow_frac: np.ndarray) -> np.ndarray:
-    """Expected information gain (nats) of each candidate loiter.
+def pairwise_distances(particles: np.ndarray, beta: np.ndarray, model: RadioModel, places: np.ndarray,
+                       up_m: float, scans_per_place: np.ndarray, new_shadow_frac: np.ndarray) -> np.ndarray:
+    """Bhattacharyya distances (C, M, M) between the particles' predicted outcomes of each loiter.
 
-    particles (M, 2), weights (M,) summing to 1, beta (2, M) the path loss fitted at each particle;
-    places (C, P, 2); scans_per_place (C,) expected scans heard per place; new_shadow_frac (C, P)
-    in [0, 1], the share of the shadowing variance still unknown at each place. -> (C,)
-    """
+    particles (M, 2), beta (2, M) the path loss fitted at each particle; places (C, P, 2);
+    scans_per_place (C,) expected scans heard per place; new_shadow_frac (C, P) in [0, 1], the
+    share of the shadowing variance still unknown at each place."""
     dx = places[None, :, :, 0] - particles[:, None, None, 0]  # (M, C, P)
     dy = places[None, :, :, 1] - particles[:, None, None, 1]
     g = model.log_distance(dx, dy, up_m - model.phone_height_m)
@@ -63,7 +59,28 @@ def expected_information(particles: np.ndarray, weights: np.ndarray, beta: np.nd
     scale = np.sqrt(np.minimum(m, 1.0) / (8.0 * var))  # (C, P)
     a = np.transpose(mu_t * scale[None], (1, 0, 2))  # (C, M, P)
     sq = np.einsum("cmp,cmp->cm", a, a)
-    d = sq[:, :, None] + sq[:, None, :] - 2.0 * np.einsum("cip,cjp->cij", a, a)  # (C, M, M)
-    logw = np.log(weights)
-    inner = logsumexp(logw[None, None, :] - np.maximum(d, 0.0), axis=2)  # (C, M)
-    return np.maximum(-(inner * weights[None, :]).sum(axis=1), 0.0)
+    return np.maximum(sq[:, :, None] + sq[:, None, :] - 2.0 * np.einsum("cip,cjp->cij", a, a), 0.0)
+
+
+def expected_information(d: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Expected information gain (nats) per candidate from its pairwise distances d (C, M, M)
+    and the particles' weights (M,) summing to 1 -> (C,)."""
+    # log sum_j w_j exp(-D_ij); D_ii = 0 bounds it below by log w_i, so no underflow
+    inner = np.log(np.exp(-d) @ weights)  # (C, M)
+    return np.maximum(-(inner @ weights), 0.0)
+
+
+def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
+    """Expected reduction (m^2) of the position posterior's variance (trace) per candidate.
+
+    After the outcome particle i would produce, particle j keeps weight w_j exp(-D_ij) (the same
+    pairwise reading of the posterior as the bound above); the expected posterior variance is
+    that reweighted spread, averaged over i."""
+    k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
+    k /= k.sum(axis=2, keepdims=True)
+    sq = (particles**2).sum(axis=1)
+    mean = k @ particles  # (C, M, 2)
+    var_after = k @ sq - (mean**2).sum(axis=2)  # (C, M)
+    m0 = weights @ particles
+    var_now = weights @ sq - m0 @ m0
+    return np.maximum(var_now - var_after @ weights, 0.0)

@@ -9,9 +9,12 @@ read from the gaps between consecutive scans heard while the link was strong
 (both ends at least `strong_db` above the sniffer's sensitivity: a scan in
 between would almost surely have been heard, so the gap is one interval). The
 median of those gaps is the estimate. Until `min_gaps` such gaps exist, the
-estimate is the larger of `prior_s` and the median of all gaps: missed scans
-only lengthen gaps, so this errs long, and a long interval makes silence weak
-evidence, never strong evidence that is false.
+gaps that can be one interval are used: those at most twice the shortest
+(missed scans make a gap a multiple of the interval), and their median is the
+estimate; with a single gap, the larger of it and `prior_s`. Missed scans
+lengthen gaps, so a steady rhythm is read long or right; a jittered one is
+read short by this fallback (uniform 3-9 s reads about 4.7 s, so silence then
+counts a quarter more scans than were sent), until strong gaps take over.
 """
 
 from __future__ import annotations
@@ -58,4 +61,6 @@ class ProbeRhythm:
         strong = (peak[:-1] >= self.sensitivity_dbm + self.strong_db) & (peak[1:] >= self.sensitivity_dbm + self.strong_db)
         if strong.sum() >= self.min_gaps:
             return float(np.median(gaps[strong]))
-        return float(max(self.prior_s, np.median(gaps)))
+        if gaps.size == 1:
+            return float(max(self.prior_s, gaps[0]))
+        return float(np.median(gaps[gaps <= 2.0 * gaps.min()]))

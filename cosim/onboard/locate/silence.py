@@ -75,8 +75,8 @@ def silence_blocks(track_t_s: np.ndarray, track_en: np.ndarray, track_up: np.nda
         return np.empty((0, 2)), np.empty(0), np.empty(0)
     dt, en, up = dt[keep], en[keep], up[keep]
     cell = np.floor(en / block_m).astype(np.int64)
-    _, inv = np.unique(cell, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    key = (cell[:, 0] - cell[:, 0].min()) * (int(cell[:, 1].max() - cell[:, 1].min()) + 1) + cell[:, 1] - cell[:, 1].min()
+    _, inv = np.unique(key, return_inverse=True)
     expo = np.bincount(inv, weights=dt)
     centres = np.stack([np.bincount(inv, weights=dt * en[:, 0]), np.bincount(inv, weights=dt * en[:, 1])], axis=1)
     centres /= expo[:, None]
