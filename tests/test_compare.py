@@ -60,6 +60,10 @@ def test_paired_table_on_hand_built_runs():
     assert p["coverage90"] is None and b["coverage90"] == 0.75
     assert p["located_fraction"] == 0.5 and p["mean_time_to_fix_s"] == 175.0
     assert b["located_fraction"] == 1.0 and b["mean_time_to_fix_s"] == 140.0
+    assert p["all_located_fraction"] == approx(1 / 3, abs=1e-4) and b["all_located_fraction"] == 1.0
+    # RMSE at 15 min: sqrt((60^2 + 120^2 + 25^2) / 3); every device's bound is 12 m
+    assert p["rmse_m"]["900"] == approx(78.79, abs=0.01) and p["mean_crb_rms_m"] == 12.0
+    assert p["rmse_900s_over_mean_crb"] == approx(78.79 / 12.0, abs=1e-3)
     assert p["mean_frames"] == 15.0 and b["mean_frames"] == 17.0
     assert p["mean_energy_wh"] == approx(2.2) and b["mean_energy_wh"] == approx(2.2)
     assert p["reserve_violations"] == 1 and b["reserve_violations"] == 0

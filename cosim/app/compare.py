@@ -221,15 +221,25 @@ def paired_table(summaries_by_method: dict[str, list[dict]], times_s=TIMES_S) ->
             "mean_error_m": {k: _r(_stat(errors[m][k], np.mean)) for k in keys},
             "median_error_m": {k: _r(_stat(errors[m][k], np.median)) for k in keys},
             "p90_error_m": {k: _r(_stat(errors[m][k], lambda v: np.percentile(v, 90))) for k in keys},
+            "rmse_m": {k: _r(_stat(errors[m][k], lambda v: np.sqrt(np.mean(v * v)))) for k in keys},
+            # The Cramer-Rao bound of the frames each device had heard by the end of its search.
+            "mean_crb_rms_m": _r(_stat([d.get("crb_rms_m") if d.get("crb_rms_m") is not None else np.nan
+                                        for d in devices], np.mean)),
             # Over every device of every run: one without a region holds no truth.
             "coverage90": (None if all(r is None for r in regions)
                            else round(sum(r is True for r in regions) / len(regions), 4)),
             "mean_frames": _r(_stat([d["n_frames"] for d in devices], np.mean)),
             "mean_time_to_fix_s": _r(_stat(fixes, np.mean)),
             "located_fraction": round(len(fixes) / len(devices), 4) if devices else None,
+            "all_located_fraction": round(float(np.mean([all(d.get("time_to_fix_s") is not None for d in s["devices"])
+                                                         for s in ss])), 4),
             "mean_energy_wh": _r(_stat([s["energy"]["used_wh"] for s in ss], np.mean), 4),
             "reserve_violations": int(sum(not s["energy"]["reserve_kept"] for s in ss)),
         }
+    for m in methods:
+        crb, rmse = methods[m]["mean_crb_rms_m"], methods[m]["rmse_m"].get(last_key)
+        methods[m][f"rmse_{last_key}s_over_mean_crb"] = (None if not crb or rmse is None or last_key is None
+                                                        else round(rmse / crb, 3))
     names = list(paired)
     ref = names[0]
     out_paired = {}
@@ -292,20 +302,21 @@ def markdown_table(table: dict) -> str:
                + (" (interrupted: the runs finished on every method)" if table.get("interrupted") else "") + ".")
     better_key = next((k for p in table["paired"].values() for k in p if k.startswith("better_at_")), None)
     head = (["method"] + [f"error {_minutes(k)}" for k in keys]
-            + ["coverage 90 %", "frames / device", "time to fix (s)", "located", "energy (Wh)", "reserve violations"]
+            + ["coverage 90 %", "frames / device", "time to fix (s)", "located", "runs all located", "energy (Wh)",
+               "reserve violations"]
             + ([f"better at {_minutes(better_key[len('better_at_'):-1])} (runs)"] if better_key else []))
     rows = []
     for m, s in table["methods"].items():
         rows.append([m] + [" / ".join(_num(s[stat][k]) for stat in ("mean_error_m", "median_error_m", "p90_error_m"))
                            for k in keys]
                     + [_share(s["coverage90"]), _num(s["mean_frames"], "{:.1f}"),
-                       _num(s["mean_time_to_fix_s"]), _share(s["located_fraction"]),
+                       _num(s["mean_time_to_fix_s"]), _share(s["located_fraction"]), _share(s["all_located_fraction"]),
                        _num(s["mean_energy_wh"], "{:.2f}"), str(s["reserve_violations"])]
                     + ([""] if better_key else []))
     for m, p in table["paired"].items():
         rows.append([f"{m} vs {p['against']}"]
                     + [f"{_pct(p['mean_error_m'][k])} / {_pct(p['median_error_m'][k])}" for k in keys]
-                    + [""] * 6 + ([f"{p[better_key]} of {table['runs']}"] if better_key else []))
+                    + [""] * 7 + ([f"{p[better_key]} of {table['runs']}"] if better_key else []))
     lines = [caption, "", "| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
