@@ -1,4 +1,4 @@
-"""The Bayesian planner (`planner.method: bayes`): loiters that buy the most information per second.
+"""The Bayesian planner (`planner.method: bayes`): loiters that buy the most certainty per second.
 
 It keeps the paper planner's skeleton (planner.py: the zig-zag scan, a
 decision at every new frame once the last loiter point is reached, the wait
@@ -13,12 +13,14 @@ the model, the acquisition and the stop rule:
   would minimise the squared error; the MAP follows one cell's noise).
   Estimates run from the first frame, through the scan.
 - acquisition: for candidate loiters (centres drawn from the posteriors of the
-  open devices and uniformly over the area, radii a few multiples of the
-  loiter radius), the expected information gain summed over the open devices
-  (information.py), divided by the seconds to fly there and round once in the
-  estimated wind (energy.py's wind triangle; upwind legs are slow). A
-  candidate from which the way home would break the battery reserve is never
-  chosen.
+  open devices, on a ring round each estimate and uniformly over the area;
+  radii a few multiples of the loiter radius), the expected reduction of the
+  position posterior's variance (information.py; relative to each device's
+  variance and summed when several are open; the expected information gain
+  with `acquisition: information`), divided by the seconds to fly there and
+  round once in the estimated wind (energy.py's wind triangle; upwind legs are
+  slow). A candidate from which the way home would break the battery reserve
+  is never chosen.
 - stop rule: a device is located when its 90 % credible region is smaller
   than region_m2 (and at least min_frames frames were heard from it).
 """
@@ -295,8 +297,16 @@ class BayesPlanner(Planner):
             scans = 2.0 * np.pi * radii / va / POINTS / dev.rhythm.interval_s()
             d = pairwise_distances(pts, beta, self.bayes.radio, places, self._up, scans,
                                    self._new_shadow_fraction(places, dev))
-            gain += (expected_information(d, w) if self.bayes.acquisition == "information"
-                     else expected_variance_reduction(d, w, pts))
+            if self.bayes.acquisition == "information":
+                gain += expected_information(d, w)
+            elif len(active) == 1:
+                gain += expected_variance_reduction(d, w, pts)
+            else:
+                # Several devices: each one's reduction relative to its own variance, so a device
+                # known to 30 m counts as much as one known to 300 m and the last to be located is
+                # not starved (for one device the same choice as the absolute reduction).
+                m0 = w @ pts
+                gain += expected_variance_reduction(d, w, pts) / max(float(w @ (pts**2).sum(axis=1) - m0 @ m0), 1.0)
         if timeout and self._center is not None:
             # The silence here is in the posterior now; do not wait at the same circle again.
             near = np.hypot(centres[:, 0] - self._center[0], centres[:, 1] - self._center[1]) < self._radius
