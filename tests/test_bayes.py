@@ -309,11 +309,13 @@ def test_rhythm_errs_long_on_weak_and_missed_scans():
     assert 6.0 <= tau < 12.0
 
 
-def test_rhythm_with_one_gap_takes_the_larger_of_prior_and_gap():
-    for gap in (8.0, 45.0):
+def test_rhythm_with_one_gap_keeps_the_prior():
+    # One gap is k jittered intervals: a long one (scans missed in between) must not make the
+    # phone look silent for minutes and the silence of the flight worthless.
+    for gap in (8.0, 45.0, 678.0):
         r = ProbeRhythm(sensitivity_dbm=-90.0, prior_s=30.0)
         _scans(r, [100.0, 100.0 + gap], -60.0)
-        assert r.interval_s() == max(30.0, gap)
+        assert r.interval_s() == 30.0
 
 
 # --------------------------------------------------------------------------- 6-7. the planner's cost

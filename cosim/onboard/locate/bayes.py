@@ -63,7 +63,7 @@ SILENCE_GROWTH = 1.5
 REFRESH_EVERY = 8  # every so many evaluations, silence is evaluated over all the frames' support
 DECIMATE_ABOVE = 1600  # core boxes of more cells get the silence on every other row and column
 CORE_NATS = 6.0  # cells this close to the peak are the core (a normal posterior holds 99.75 % there)
-TAIL_STEP = 4
+TAIL_STEP = 6
 KRIGING_NEIGHBOURS = 12
 NEAR_M = 300.0  # blocks farther than this from the support box are evaluated FAR_STEP_M apart
 FAR_STEP_M = 100.0
@@ -324,11 +324,9 @@ class DevicePosterior:
         kriged = self._kriging(blocks[0])
         return _combine_nodes(self._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells]))
 
-    def _node_sums(self, blocks, kriged, cells: np.ndarray, beta: np.ndarray, sigma: np.ndarray,
-                   joint: bool = True) -> np.ndarray:
+    def _node_sums(self, blocks, kriged, cells: np.ndarray, beta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
         """(nodes, N): per integration node of beta, the sum over blocks of log P(missed).
-        kriged: the blocks' kriging from the frames heard (`_kriging`). joint=False: beta's spread
-        folded into each block instead (every node then holds the same sum)."""
+        kriged: the blocks' kriging from the frames heard (`_kriging`)."""
         centres, up, m_scans = blocks
         model = self.model
         if len(centres) == 0:
@@ -349,14 +347,6 @@ class DevicePosterior:
         # transform with kappa = 1) in Sigma's Cholesky basis. Three nodes along its major
         # axis alone, the minor axis's variance folded into each block, lost 5 points of
         # coverage of the credible regions; nine Gauss-Hermite nodes gained none.
-        if not joint:
-            # The tail: beta's spread folded into each block (cheaper, and slightly overconfident,
-            # which only matters where the posterior has mass).
-            f = f0[:, None]
-            var = var0 + f * f * sigma[0][None, :] - 2.0 * f * g * sigma[1][None, :] + g * g * sigma[2][None, :]
-            u = (thresh - f * beta[0][None, :] + g * beta[1][None, :]) / np.sqrt(var)
-            total = np.log(floor + reach * ndtr(u)).sum(axis=0)
-            return np.stack([lw + total for _, lw in _NODES])
         a = np.sqrt(sigma[0])
         b = sigma[1] / a
         c = np.sqrt(np.maximum(sigma[2] - b * b, 0.0))
@@ -412,6 +402,9 @@ class DevicePosterior:
         out = np.full(len(lp_heard), -np.inf)
         # The core, where the mass is, gets the silence cell by cell (every other cell in a
         # large box); the tail, which only needs to stay negligible, a lattice TAIL_STEP apart.
+        # Both integrate beta jointly: folding its spread into each block in the tail made the
+        # tail too unlikely, the mass crowd into the core, and the 90 % region hold the truth
+        # in 80 % of closed-loop runs instead of 89 %.
         core = guess > top - CORE_NATS
         kriged = self._kriging(blocks[0])
         for cells, coarse in ((core, False), (keep & ~core, True)):
@@ -435,18 +428,17 @@ class DevicePosterior:
         for mask, st in ((near, step), (~near, max(step, int(round(FAR_STEP_M / g.cell_m))))):
             if mask.any():
                 sub = tuple(b[mask] for b in blocks)
-                sums += self._node_sums_on(sub, kriged[mask], rows, cols, (r0, r1, c0, c1), st, beta, sigma,
-                                           joint=not coarse)
+                sums += self._node_sums_on(sub, kriged[mask], rows, cols, (r0, r1, c0, c1), st, beta, sigma)
         return _combine_nodes(sums)
 
-    def _node_sums_on(self, blocks, kriged, rows, cols, box, step: int, beta, sigma, joint: bool) -> np.ndarray:
+    def _node_sums_on(self, blocks, kriged, rows, cols, box, step: int, beta, sigma) -> np.ndarray:
         """Node sums at the support cells (rows, cols), from a lattice `step` cells apart, bilinear."""
         g = self.grid
         r0, r1, c0, c1 = box
         rr = np.unique(np.r_[np.arange(r0, r1 + 1, step), r1])
         cc = np.unique(np.r_[np.arange(c0, c1 + 1, step), c1])
         cells = (rr[:, None] * g.nx + cc[None, :]).ravel()
-        sums = self._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells], joint)
+        sums = self._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells])
         if step == 1:
             pos = {c: i for i, c in enumerate(cells)}
             return sums[:, [pos[c] for c in rows * g.nx + cols]]

@@ -11,7 +11,11 @@ between would almost surely have been heard, so the gap is one interval). The
 median of those gaps is the estimate. Until `min_gaps` such gaps exist, the
 gaps that can be one interval are used: those at most twice the shortest
 (missed scans make a gap a multiple of the interval), and their median is the
-estimate; with a single gap, the larger of it and `prior_s`. Missed scans
+estimate; with a single gap, `prior_s` (one gap is a whole number of jittered
+intervals: taking the larger of it and the prior once read 678 s for a 6 s
+phone from two frames heard eleven minutes apart, and the silence of a whole
+flight vanished; taking the smaller read jittered short gaps as the rhythm and
+lost ten points of coverage on paper-single). Missed scans
 lengthen gaps, so a steady rhythm is read long or right; a jittered one is
 read short by this fallback (uniform 3-9 s reads about 4.7 s, so silence then
 counts a quarter more scans than were sent), until strong gaps take over.
@@ -62,5 +66,6 @@ class ProbeRhythm:
         if strong.sum() >= self.min_gaps:
             return float(np.median(gaps[strong]))
         if gaps.size == 1:
-            return float(max(self.prior_s, gaps[0]))
+            # One gap is a whole number of intervals, each of them jittered: it says too little.
+            return self.prior_s
         return float(np.median(gaps[gaps <= 2.0 * gaps.min()]))
