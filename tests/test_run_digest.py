@@ -4,8 +4,9 @@ The digest pins the whole closed loop (airframe, autopilot, channel, MAVLink, th
 onboard mission) to what it was when the digest was written: a refactor that
 claims to move code without changing it keeps this test green. Floating-point
 bits depend on the libraries and the CPU's vector units, so the digest is
-checked on the platform it was written on and skipped elsewhere (the reason
-names what differs). Rewrite it, after checking the change is meant, with
+checked on the platforms it was seen on and skipped elsewhere (the reason names
+what differs from the nearest). Rewrite it, after checking the change is meant,
+or add the platform you are on once it gives the same bytes, with
 
     COSIM_WRITE_DIGEST=1 python -m pytest tests/test_run_digest.py
 """
@@ -74,9 +75,14 @@ def run_digest(out: Path) -> dict:
 def test_the_stored_run_digest_is_unchanged(tmp_path):
     here = platform_fingerprint()
     if os.environ.get("COSIM_WRITE_DIGEST") == "1":
-        STORED.write_text(json.dumps({"platform": here, "digest": run_digest(tmp_path)}, indent=1) + "\n")
+        digest = run_digest(tmp_path)
+        old = json.loads(STORED.read_text()) if STORED.exists() else {"platforms": [], "digest": None}
+        seen = old["platforms"] if old["digest"] == digest else []  # new bytes: only this platform has seen them
+        STORED.write_text(json.dumps({"platforms": [*[p for p in seen if p != here], here], "digest": digest},
+                                     indent=1) + "\n")
     stored = json.loads(STORED.read_text())
-    if stored["platform"] != here:
-        differs = sorted(k for k in here if here[k] != stored["platform"].get(k))
-        pytest.skip(f"digest written on another platform ({', '.join(differs)} differ)")
+    if here not in stored["platforms"]:
+        nearest = min(stored["platforms"], key=lambda p: sum(here[k] != p.get(k) for k in here))
+        differs = sorted(k for k in here if here[k] != nearest.get(k))
+        pytest.skip(f"digest seen on other platforms ({', '.join(differs)} differ)")
     assert run_digest(tmp_path) == stored["digest"]
