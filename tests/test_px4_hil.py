@@ -221,7 +221,7 @@ def test_messages_decode_with_both_dialects_and_carry_the_right_fields():
     assert acc.mean(axis=0) == pytest.approx([0.0, 0.0, -9.81], abs=0.1)  # at rest: -g on body z
     gyro = np.array([[s.xgyro, s.ygyro, s.zgyro] for s in peer.sensors])
     assert np.abs(gyro.mean(axis=0)).max() < 0.01
-    alt_msl = world.origin.alt_m  # ground at the start point
+    alt_msl = world.origin.alt_m + world.start.launch_up_m  # on the launcher rail at the start point
     assert np.mean([s.pressure_alt for s in peer.sensors]) == pytest.approx(alt_msl, abs=1.0)
     assert all(900.0 < s.abs_pressure < 1013.0 for s in peer.sensors)  # hPa at 400 m
     # magnetometer in gauss, heading east at rest (start_heading_deg 90)
@@ -246,7 +246,12 @@ def test_ground_start_launches_when_throttle_is_commanded():
     peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 0.0 if k < RATE else 1.0), n)
     run(bridge, peer, n)
     assert world.airborne and world.launches == 1
-    assert world.state.up_m > 5.0 and world.state.airspeed_mps > 12.0
+    # fired by the first full-throttle answer (to the frame at (RATE + 1) / RATE; it steps the next),
+    # flying off the rail's height
+    assert world.stroke.t0_s == pytest.approx((RATE + 2) / RATE)
+    assert world.state.up_m > world.start.launch_up_m and world.state.airspeed_mps > 12.0
+    up = [m.alt / 1000.0 - world.origin.alt_m for m in peer.truth]  # ground truth, on the rail and after
+    assert min(up) > world.start.launch_up_m - 0.05
 
 
 def test_nan_controls_are_counted_and_the_world_steps_safely(caplog):

@@ -20,6 +20,7 @@ import numpy as np
 from cosim.bridges.errors import BridgeError
 from cosim.bridges.links import DEFAULT_BUSY_POLL_US
 from cosim.bridges.mapping import default_mapping, load_mapping
+from cosim.bridges.world import LAUNCH_RAIL_UP_M
 from cosim.errors import UserError
 
 TRACK_PERIOD_S = 0.1
@@ -47,7 +48,9 @@ def add_arguments(parser) -> None:
                        help="that port (default tcp:127.0.0.1:5760+10i for ardupilot, udpin:0.0.0.0:14540+i for px4)")
         p.add_argument("--airborne", action="store_true",
                        help="start in flight at the scenario altitude instead of at rest on the ground")
-        p.add_argument("--launch-alt", type=float, default=10.0, help="catapult release height, m (default 10)")
+        p.add_argument("--launch-alt", type=float, default=LAUNCH_RAIL_UP_M, metavar="M",
+                       help=f"height of the catapult rail above the ground, m (default {LAUNCH_RAIL_UP_M:g}): the "
+                            "aircraft waits on it and leaves it at the scenario airspeed after a 4 g stroke")
         p.add_argument("--timeout", type=float, default=10.0,
                        help="seconds of silence from the autopilot before giving up (default 10)")
         p.add_argument("--busy-poll-us", type=float, default=DEFAULT_BUSY_POLL_US, metavar="US",

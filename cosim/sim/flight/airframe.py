@@ -241,10 +241,18 @@ class Airframe:
     # ------------------------------------------------------------------ setup
 
     def reset(self, east_m: float, north_m: float, up_m: float, heading_deg: float,
-              airspeed_mps: float) -> AirframeState:
-        """Start airborne, wings level, trimmed for level flight at airspeed_mps (true)."""
+              airspeed_mps: float, ground_vel_ne_mps: tuple[float, float] | None = None) -> AirframeState:
+        """Start airborne, wings level, trimmed for level flight at airspeed_mps (true).
+
+        ground_vel_ne_mps: (north, east) m/s to start with instead of airspeed along the heading
+        plus the mean wind - an aircraft leaving a launcher rail moves along the rail, so a
+        crosswind meets it with some sideslip (the trim is still the one at airspeed_mps).
+        """
         east_m, north_m, heading_deg = (finite(n, v) for n, v in
                                         (("east_m", east_m), ("north_m", north_m), ("heading_deg", heading_deg)))
+        if ground_vel_ne_mps is not None:
+            ground_vel_ne_mps = (finite("ground north velocity", ground_vel_ne_mps[0]),
+                                 finite("ground east velocity", ground_vel_ne_mps[1]))
         up_m = finite("up_m (height above the ground)", up_m, 0.0, open_lo=True)
         airspeed_mps = finite("airspeed_mps", airspeed_mps, 0.0, open_lo=True)
         alt_m = self.origin.alt_m + up_m
@@ -254,12 +262,12 @@ class Airframe:
                             f"no trim (the eBee flies between about {self.stall_speed_mps(alt_m):.1f} m/s "
                             f"and {self.max_level_speed_mps(alt_m):.1f} m/s)")
         lat, lon, _ = self.origin.to_geodetic(east_m, north_m, up_m)
-        self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps)
+        self._last_reset = (east_m, north_m, up_m, heading_deg, airspeed_mps, ground_vel_ne_mps)
         self.trim = trim
         supply = self._supply_v
         duty = min(1.0, trim.throttle_at_max_volts * MOTOR_MAX_VOLTS / supply) if supply > 0.0 else 1.0
         controls = Controls(trim.roll, trim.pitch, duty)
-        ic = (lat, lon, alt_m, math.radians(heading_deg) % _TWO_PI, airspeed_mps, trim.alpha_rad)
+        ic = (lat, lon, alt_m, math.radians(heading_deg) % _TWO_PI, airspeed_mps, trim.alpha_rad, ground_vel_ne_mps)
         self._new_fdm()
         self._settle(ic, controls)
         self._apply_atmosphere(turbulence=True)
@@ -339,6 +347,11 @@ class Airframe:
         self._supply_v = v
         if self._controls is not None:
             self._set_thr(self._duty * v / MOTOR_MAX_VOLTS)
+
+    @property
+    def mean_wind_ned_mps(self) -> tuple[float, float, float]:
+        """The steady wind set by set_wind() (north, east, down) m/s, without turbulence or gust."""
+        return self._wind
 
     # ------------------------------------------------------------------ running
 
@@ -485,10 +498,11 @@ class Airframe:
         n["atmosphere/P-sl-psf"].set_double_value(self._p_sl_psf)
         n["atmosphere/delta-T"].set_double_value(self._dt_rankine)
 
-    def _set_ic(self, lat, lon, alt_m, psi_rad, airspeed_mps, alpha_rad) -> None:
+    def _set_ic(self, lat, lon, alt_m, psi_rad, airspeed_mps, alpha_rad, ground_ne=None) -> None:
         """Initial state: level, wings level, zero sideslip, at airspeed through the mean wind.
 
-        Ground velocity = air velocity along the heading + mean wind. JSBSim's
+        Ground velocity = air velocity along the heading + mean wind, or ground_ne (north, east)
+        when given (then the sideslip is whatever that velocity less the wind makes). JSBSim's
         run_ic() copies the IC wind (ic/vw-*) into the atmosphere, so the mean
         wind is given here too (ic/vw-dir-deg is where it blows to).
         """
@@ -504,8 +518,10 @@ class Airframe:
         n["ic/phi-rad"].set_double_value(0.0)
         n["ic/theta-rad"].set_double_value(alpha_rad)  # level flight: gamma = 0, theta = alpha
         n["ic/psi-true-rad"].set_double_value(psi_rad)
-        n["ic/vn-fps"].set_double_value((airspeed_mps * math.cos(psi_rad) + wn) / FT_M)
-        n["ic/ve-fps"].set_double_value((airspeed_mps * math.sin(psi_rad) + we) / FT_M)
+        if ground_ne is None:
+            ground_ne = (airspeed_mps * math.cos(psi_rad) + wn, airspeed_mps * math.sin(psi_rad) + we)
+        n["ic/vn-fps"].set_double_value(ground_ne[0] / FT_M)
+        n["ic/ve-fps"].set_double_value(ground_ne[1] / FT_M)
         n["ic/vd-fps"].set_double_value(0.0)
         for p in ("ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
             n[p].set_double_value(0.0)
