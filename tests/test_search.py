@@ -58,6 +58,7 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
     dev = summary["devices"][0]
     assert dev["mac"] == "3c:28:6d:00:00:01" and dev["n_frames"] >= 5
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["terminated"] == summary["terminated"]
+    assert summary["telemetry_impossible"] == {}  # our simulated ArduPlane reports a possible battery
     assert (tmp_path / "out" / "flight.tlog").stat().st_size > 10_000
 
 

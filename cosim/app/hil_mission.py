@@ -157,6 +157,7 @@ class HilMission:
             "true_devices": [{"mac": d.mac, "true_enu_m": [round(float(v), 2) for v in
                                                            np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3]]}
                              for d, em in zip(self.scenario.devices, self.frames.emitters)],
+            "telemetry_impossible": dict(sorted(self.link.impossible.items())) if self.link is not None else {},
             "failures": m.failures,
         })
         return summary

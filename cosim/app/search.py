@@ -108,6 +108,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
                      "n_frames": mission.frames_kept.get(mac, 0)} for mac, e in mission.planner.estimates.items()],
         "energy": {"used_wh": round(mission.energy_used_wh, 4), "remaining_wh": round(mission.remaining_wh, 4)},
         "mavlink": {"sent": link.sent, "received": link.received},
+        "telemetry_impossible": dict(sorted(link.impossible.items())),  # battery values read as unknown
         "failures": mission.failures,
     }
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):

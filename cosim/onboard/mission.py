@@ -17,7 +17,11 @@ battery_reserve | link_lost.
 Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
-against the cost of flying home into the reported wind plus the reserve.
+against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
+plus the reserve. Battery values the telemetry finds impossible (PX4's own
+simulated battery: negative current and charge) arrive as None, so such a
+vehicle is treated as one without battery telemetry: no power estimate, no
+reserve rule; `link.impossible` counts them for the run's summary.
 """
 
 from __future__ import annotations
@@ -396,3 +400,8 @@ class Mission:
     @property
     def power_w(self) -> float | None:
         return self._power_w
+
+    @property
+    def wind_en(self) -> tuple[float, float]:
+        """The smoothed wind the reserve rule and planner use: (east, north) m/s it blows along."""
+        return self._wind_en

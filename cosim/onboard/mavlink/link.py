@@ -57,7 +57,9 @@ API (all commands return at once with a Pending* object):
     get_param(name) / set_param(name, value) -> PendingParam
     wait_vehicle(timeout_s) -> VehicleInfo; wait(pending, timeout_s=None)   (real links)
     state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, home,
-           last_position, vehicle_time_s, seconds_since_heartbeat(), sent, received
+           last_position, vehicle_time_s, seconds_since_heartbeat(), sent, received,
+           impossible ({MAVLink field: {reason: count}} of telemetry values read as None
+           because our aircraft cannot have them, see telemetry.py)
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
 
@@ -151,6 +153,7 @@ class Link:
         self.last_heartbeat_s: float | None = None   # link clock, last vehicle HEARTBEAT
         self.home: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
         self.last_position: tm.Position | None = None
+        self.impossible: dict[str, dict[str, int]] = {}
         self._next_heartbeat_s = -math.inf
         self._commands: dict[int, deque[PendingCommand]] = {}
         self._upload = MissionUpload(self.send)
@@ -259,6 +262,10 @@ class Link:
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif kind == "GLOBAL_POSITION_INT":
             self.last_position = event
+        elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
+            for name, reason in event.impossible:
+                counts = self.impossible.setdefault(name, {})
+                counts[reason] = counts.get(reason, 0) + 1
         if event is not None:
             events.append(event)
 

@@ -9,6 +9,15 @@ tell a lock-stepped simulation from a real flight.
 `decode(msg, t_now_s)` is a pure function: one pymavlink message in, one event
 (or None for messages we do not surface) out. The scaled integers of MAVLink
 (1e7 degrees, mm, cm/s, centidegrees, mV, cA) are converted here and only here.
+
+Battery values a MAVLink field marks unknown (-1, UINT16_MAX) become None. So
+do values our aircraft cannot have: a negative current (charging: nothing on a
+flying wing with one pack charges it), negative charge or energy consumed, a
+pack voltage of 0 V or above `MAX_PACK_VOLTAGE_V`, a remaining percentage
+outside 0-100. PX4's own battery simulator, when our battery does not reach it,
+reports -100 cA and -273 mAh: read as numbers, the mission's power would be
+negative and its reserve rule could never fire. Each such value is listed in
+the event's `impossible` as (MAVLink field, reason), and the link counts them.
 """
 
 from __future__ import annotations
@@ -121,21 +130,25 @@ class VfrHud:
 
 @dataclass(frozen=True, slots=True)
 class Battery:
+    """SYS_STATUS / BATTERY_STATUS. None: unknown (the field's sentinel) or impossible (see `impossible`)."""
     t_s: float
     source: str                        # 'SYS_STATUS' or 'BATTERY_STATUS'
     voltage_v: float | None
-    current_a: float | None            # None: not measured
-    remaining_pct: float | None
-    consumed_mah: float | None         # BATTERY_STATUS only
-    energy_consumed_j: float | None    # BATTERY_STATUS only
+    current_a: float | None            # discharge current, >= 0
+    remaining_pct: float | None        # 0..100
+    consumed_mah: float | None         # BATTERY_STATUS only, >= 0
+    energy_consumed_j: float | None    # BATTERY_STATUS only, >= 0
+    impossible: tuple[tuple[str, str], ...] = ()  # (MAVLink field, reason) of values read as None
 
 
 @dataclass(frozen=True, slots=True)
 class Wind:
+    """WIND (ArduPilot) or WIND_COV (common; PX4 sends it)."""
     t_s: float
     from_deg: float                    # direction the wind comes FROM, 0 = north, clockwise
-    speed_mps: float
-    speed_z_mps: float
+    speed_mps: float                   # horizontal
+    speed_z_mps: float | None          # vertical component, down positive (NED); None: unknown
+    source: str = "WIND"               # 'WIND' or 'WIND_COV'
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,6 +210,77 @@ def _opt(value, scale: float, invalid) -> float | None:
     return None if value == invalid else value * scale
 
 
+def _usec_time_s(time_usec: int, t_now_s: float) -> float:
+    """A time_usec field on the vehicle clock: boot time as given; UNIX time or 0 -> `t_now_s`."""
+    return t_now_s if time_usec > _UNIX_EPOCH_THRESHOLD_US or time_usec == 0 else time_usec * 1e-6
+
+
+# A pack above this is not on a small UAV (16S LiPo is 67 V full); MAVLink's fields would allow far more.
+MAX_PACK_VOLTAGE_V = 70.0
+_INT_UNKNOWN = -1        # current_battery, current_consumed, energy_consumed, battery_remaining
+_UINT16_UNKNOWN = 65535  # voltage_battery, cell voltages
+
+
+def _voltage(field: str, volts: float | None, impossible: list) -> float | None:
+    """Pack voltage (V, or None if unknown) -> the same, or None if impossible."""
+    if volts is None:
+        return None
+    if volts <= 0.0:
+        impossible.append((field, "zero"))
+        return None
+    if volts > MAX_PACK_VOLTAGE_V:
+        impossible.append((field, f"above {MAX_PACK_VOLTAGE_V:g} V"))
+        return None
+    return volts
+
+
+def _non_negative(field: str, raw: int, scale: float, impossible: list, reason: str = "negative") -> float | None:
+    """A field whose -1 means unknown and whose other negative values cannot happen."""
+    if raw == _INT_UNKNOWN:
+        return None
+    if raw < 0:
+        impossible.append((field, reason))
+        return None
+    return raw * scale
+
+
+def _percent(field: str, raw: int, impossible: list) -> float | None:
+    if raw == _INT_UNKNOWN:
+        return None
+    if not 0 <= raw <= 100:
+        impossible.append((field, "outside 0-100 %"))
+        return None
+    return float(raw)
+
+
+def _battery(msg, t_s: float) -> Battery:
+    """SYS_STATUS or BATTERY_STATUS -> Battery, unknown and impossible values as None."""
+    kind = msg.get_type()
+    bad: list[tuple[str, str]] = []
+    current = _non_negative(f"{kind}.current_battery", msg.current_battery, 0.01, bad, "negative (charging)")
+    remaining = _percent(f"{kind}.battery_remaining", msg.battery_remaining, bad)
+    if kind == "SYS_STATUS":
+        mv = None if msg.voltage_battery == _UINT16_UNKNOWN else msg.voltage_battery
+        voltage = _voltage("SYS_STATUS.voltage_battery", None if mv is None else mv * 1e-3, bad)
+        return Battery(t_s, kind, voltage, current, remaining, None, None, tuple(bad))
+    cells = [v for v in msg.voltages if v != _UINT16_UNKNOWN]
+    voltage = _voltage("BATTERY_STATUS.voltages", sum(cells) * 1e-3 if cells else None, bad)
+    consumed = _non_negative("BATTERY_STATUS.current_consumed", msg.current_consumed, 1.0, bad)
+    energy = _non_negative("BATTERY_STATUS.energy_consumed", msg.energy_consumed, 100.0, bad)  # hJ -> J
+    return Battery(t_s, kind, voltage, current, remaining, consumed, energy, tuple(bad))
+
+
+def _wind_cov(msg, t_now_s: float) -> Wind | None:
+    """WIND_COV: wind_x / wind_y are the velocity the air moves at (north, east; NED), i.e.
+    towards where it blows; WIND's direction is where it comes FROM. NaN: unknown -> None."""
+    north, east, down = msg.wind_x, msg.wind_y, msg.wind_z
+    if not (math.isfinite(north) and math.isfinite(east)):
+        return None
+    from_deg = math.degrees(math.atan2(-east, -north)) % 360.0  # as ArduPilot computes WIND.direction
+    return Wind(_usec_time_s(msg.time_usec, t_now_s), from_deg, math.hypot(north, east),
+                down if math.isfinite(down) else None, "WIND_COV")
+
+
 def decode(msg, t_now_s: float) -> TelemetryEvent | None:
     """One pymavlink message -> a typed event, or None if it is not telemetry we surface.
 
@@ -212,7 +296,7 @@ def decode(msg, t_now_s: float) -> TelemetryEvent | None:
                         None if msg.hdg == 65535 else msg.hdg * 0.01)
     if kind == "GPS_RAW_INT":
         # ArduPilot stamps GPS_RAW_INT with UNIX time; our simulator with boot time.
-        t_gps = t_now_s if msg.time_usec > _UNIX_EPOCH_THRESHOLD_US or msg.time_usec == 0 else msg.time_usec * 1e-6
+        t_gps = _usec_time_s(msg.time_usec, t_now_s)
         h_acc = getattr(msg, "h_acc", 0)
         v_acc = getattr(msg, "v_acc", 0)
         return GpsRaw(t_gps, msg.fix_type, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
@@ -224,17 +308,12 @@ def decode(msg, t_now_s: float) -> TelemetryEvent | None:
         return Attitude(t_s, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
     if kind == "VFR_HUD":
         return VfrHud(t_s, msg.airspeed, msg.groundspeed, float(msg.heading), float(msg.throttle), msg.alt, msg.climb)
-    if kind == "SYS_STATUS":
-        return Battery(t_s, "SYS_STATUS", _opt(msg.voltage_battery, 1e-3, 65535), _opt(msg.current_battery, 0.01, -1),
-                       None if msg.battery_remaining == -1 else float(msg.battery_remaining), None, None)
-    if kind == "BATTERY_STATUS":
-        cells = [v for v in msg.voltages if v != 65535]
-        voltage = sum(cells) * 1e-3 if cells else None
-        return Battery(t_s, "BATTERY_STATUS", voltage, _opt(msg.current_battery, 0.01, -1),
-                       None if msg.battery_remaining == -1 else float(msg.battery_remaining),
-                       _opt(msg.current_consumed, 1.0, -1), _opt(msg.energy_consumed, 100.0, -1))
+    if kind in ("SYS_STATUS", "BATTERY_STATUS"):
+        return _battery(msg, t_s)
     if kind == "WIND":
         return Wind(t_s, msg.direction % 360.0, msg.speed, msg.speed_z)
+    if kind == "WIND_COV":
+        return _wind_cov(msg, t_now_s)
     if kind == "SYSTEM_TIME":
         return SystemTime(t_s, msg.time_unix_usec)
     if kind == "COMMAND_ACK":
