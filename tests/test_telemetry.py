@@ -80,14 +80,14 @@ def test_unknown_sentinels_are_none_but_not_impossible():
 
 
 @pytest.mark.parametrize("voltage_mv, remaining_pct, expected", [
-    (0, 50, {("SYS_STATUS.voltage_battery", "zero")}),
+    (0, 50, set()),  # no battery monitor: unknown, not impossible
     (12000, 101, {("SYS_STATUS.battery_remaining", "outside 0-100 %")}),
     (12000, -5, {("SYS_STATUS.battery_remaining", "outside 0-100 %")}),
 ])
 def test_impossible_voltage_and_percentage_are_none(voltage_mv, remaining_pct, expected):
     s = tm.decode(wire(sys_status(MAV, voltage_mv, 300, remaining_pct)), 3.0)
     assert set(s.impossible) == expected
-    assert (s.voltage_v is None) == any(f.endswith("voltage_battery") for f, _ in expected)
+    assert (s.voltage_v is None) == (voltage_mv == 0)
     assert (s.remaining_pct is None) == any(f.endswith("battery_remaining") for f, _ in expected)
     assert s.current_a == 3.0
 

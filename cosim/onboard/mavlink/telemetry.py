@@ -13,8 +13,8 @@ tell a lock-stepped simulation from a real flight.
 Battery values a MAVLink field marks unknown (-1, UINT16_MAX) become None. So
 do values our aircraft cannot have: a negative current (charging: nothing on a
 flying wing with one pack charges it), negative charge or energy consumed, a
-pack voltage of 0 V or above `MAX_PACK_VOLTAGE_V`, a remaining percentage
-outside 0-100. PX4's own battery simulator, when our battery does not reach it,
+pack voltage above `MAX_PACK_VOLTAGE_V`, a remaining percentage outside 0-100
+(0 V is read as no monitor, unknown and not counted). PX4's own battery simulator, when our battery does not reach it,
 reports -100 cA and -273 mAh: read as numbers, the mission's power would be
 negative and its reserve rule could never fire. Each such value is listed in
 the event's `impossible` as (MAVLink field, reason), and the link counts them.
@@ -223,11 +223,8 @@ _UINT16_UNKNOWN = 65535  # voltage_battery, cell voltages
 
 def _voltage(field: str, volts: float | None, impossible: list) -> float | None:
     """Pack voltage (V, or None if unknown) -> the same, or None if impossible."""
-    if volts is None:
-        return None
-    if volts <= 0.0:
-        impossible.append((field, "zero"))
-        return None
+    if volts is None or volts <= 0.0:
+        return None  # 0 V: what a vehicle with no battery monitor sends (ArduPilot's BATT_MONITOR 0), not a fault
     if volts > MAX_PACK_VOLTAGE_V:
         impossible.append((field, f"above {MAX_PACK_VOLTAGE_V:g} V"))
         return None
