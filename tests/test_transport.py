@@ -58,7 +58,36 @@ def test_parse_url_rejects_with_a_user_error_naming_the_url(url):
 def test_refused_tcp_is_a_user_error():
     port = free_port(socket.SOCK_STREAM)   # nobody listens there now
     with pytest.raises(UserError, match=f"cannot open MAVLink link tcp:127.0.0.1:{port}"):
-        open_url(f"tcp:127.0.0.1:{port}", tcp_retries=0)
+        open_url(f"tcp:127.0.0.1:{port}")
+
+
+def test_tcp_keeps_trying_a_port_nobody_listens_on_yet_and_says_so():
+    """SITL started after us: each try is on a fresh socket (mavutil's own retry reuses the
+    failed one, which Linux answers with ECONNABORTED), and the first failure is reported."""
+    port = free_port(socket.SOCK_STREAM)
+    said, sleeps, listener = [], [], []
+
+    def sleep(seconds):   # two failed tries, then the autopilot comes up
+        sleeps.append(seconds)
+        if len(sleeps) == 2:
+            listener.append(socket.create_server(("127.0.0.1", port)))
+
+    link = open_url(f"tcp:127.0.0.1:{port}", connect_timeout_s=30.0, report=said.append, sleep=sleep)
+    try:
+        assert sleeps == [1.0, 1.0]      # the third try connected
+        assert len(said) == 1 and f"tcp:127.0.0.1:{port}: nobody is listening yet" in said[0]
+        assert "start the autopilot" in said[0] and "5760" in said[0]
+    finally:
+        link.close()
+        listener[0].close()
+
+
+def test_tcp_that_never_listens_ends_after_the_connect_timeout_naming_the_port():
+    port = free_port(socket.SOCK_STREAM)
+    said = []
+    with pytest.raises(UserError, match=rf"tcp:127.0.0.1:{port}: nobody listened within 1.5 s .* TCP port {port}\?"):
+        open_url(f"tcp:127.0.0.1:{port}", connect_timeout_s=1.5, report=said.append)
+    assert len(said) == 1
 
 
 def test_udp_bytes_round_trip_on_localhost():

@@ -127,7 +127,9 @@ def search_arguments(p) -> None:
     p.add_argument("--scenario", help="scenario with the area and the parameters (default: the sim: one)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scenario value")
     p.add_argument("--out", help="run folder (default runs/search-NAME)")
-    p.add_argument("--connect-timeout", type=float, default=15.0, help="seconds to wait for the vehicle")
+    p.add_argument("--connect-timeout", type=float, default=60.0,
+                   help="seconds to keep trying to open the link (a TCP port nobody listens on yet: start the "
+                        "SITL) and then to wait for the vehicle's HEARTBEAT (default 60)")
     p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
 
 

@@ -45,6 +45,9 @@ def add_arguments(parser) -> None:
                        help="also run the onboard mission against the autopilot's MAVLink port")
         p.add_argument("--mission-connect", metavar="URL", default=None,
                        help="that port (default tcp:127.0.0.1:5760+10i for ardupilot, udpin:0.0.0.0:14540+i for px4)")
+        p.add_argument("--mission-connect-timeout", type=float, default=60.0, metavar="S",
+                       help="seconds the mission keeps trying to open that port while nobody listens yet "
+                            "(start SITL after the bridge; default 60)")
         p.add_argument("--airborne", action="store_true",
                        help="start in flight at the scenario altitude instead of at rest on the ground")
         p.add_argument("--launch-alt", type=float, default=10.0, help="catapult release height, m (default 10)")
@@ -67,7 +70,7 @@ def _validate(args) -> None:
         raise UserError(f"--instance {args.instance}: must be 0..100")
     if args.port is not None and not 0 <= args.port <= 65535:
         raise UserError(f"--port {args.port}: must be 0..65535")
-    for name in ("duration", "timeout", "launch_alt"):
+    for name in ("duration", "timeout", "launch_alt", "mission_connect_timeout"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v > 0):
             raise UserError(f"--{name.replace('_', '-')} {v}: must be a positive number")
@@ -169,7 +172,7 @@ def main(args) -> int:
         from cosim.app.hil_mission import start_mission
 
         url = args.mission_connect or _default_mission_url(args.firmware, args.instance)
-        mission = start_mission(world, url, out / "mission", scenario)
+        mission = start_mission(world, url, out / "mission", scenario, open_timeout_s=args.mission_connect_timeout)
     ended, error = "duration", None
     wall0 = time.monotonic()
     print(f"cosim hil {args.firmware}: {scenario.name} waiting for the autopilot on "

@@ -17,6 +17,12 @@ latency only ever makes it larger).
 The mission's own loop mirrors `cosim.app.search.run_search` (same Mission, logs,
 tlog and summary fields); only the frame source differs. (If run_search grows a
 `frames=` argument, this module shrinks to that call.)
+
+The thread never holds the bridge up: it keeps trying to open the autopilot's
+MAVLink port for `open_timeout_s` (SITL may start after us, and the bridge must
+already be serving it), then waits for its HEARTBEAT, then the Mission waits for
+a ready vehicle. Everything it waits for, each failure and the ending are
+printed to stderr as they happen (`report`), not only kept for summary.json.
 """
 
 from __future__ import annotations
@@ -35,11 +41,11 @@ TRACK_PERIOD_S = 1.0 / 60.0
 class TrueTrackFrames:
     """Scenario phones heard from the world's true positions, stamped with vehicle time."""
 
-    def __init__(self, scenario, link):
+    def __init__(self, scenario, link=None):
         from cosim.world import TrackBuffer, build_radio
 
         self.emitters, self.sniffer = build_radio(scenario)  # the phones of cosim run / cosim search
-        self.link = link
+        self.link = link  # set once the mission's link is open; nothing is heard before
         self.track = TrackBuffer()
         self.lock = threading.Lock()
         self.world_t_s = 0.0
@@ -59,12 +65,14 @@ class TrueTrackFrames:
                 self._heard_until_w = None
             self.track.add(world.t_s, st.east_m, st.north_m, st.up_m)
             self.world_t_s = world.t_s
+            if self._heard_until_w is None and self.track.n >= 4096:
+                self.track.drop_before(world.t_s - 5.0)  # nothing heard yet (waiting for the link): keep it short
 
     def frames_until(self, t_s: float):
         from cosim.frames import Frame
 
         with self.lock:
-            if self.track.n < 2 or not self.link.connected:
+            if self.track.n < 2 or self.link is None or not self.link.connected:
                 return []
             w_now = self.world_t_s
             self.offset_s = min(self.offset_s, self.link.vehicle_time_s - w_now)
@@ -84,24 +92,27 @@ class TrueTrackFrames:
 class HilMission:
     """The running mission thread; `stop()` ends it and returns its summary."""
 
-    def __init__(self, world, connect_url: str, out_dir: Path, scenario, connect_timeout_s: float = 120.0):
+    def __init__(self, world, connect_url: str, out_dir: Path, scenario, connect_timeout_s: float = 120.0,
+                 open_timeout_s: float = 60.0, report=None):
+        from cosim.app.search import stderr_report
+
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.scenario = scenario
         self.url = connect_url
-        self.connect_timeout_s = connect_timeout_s
+        self.connect_timeout_s = connect_timeout_s  # for the first HEARTBEAT, once the port is open
+        self.open_timeout_s = open_timeout_s        # for the port to open (TCP: until SITL listens)
+        self.report = report if report is not None else stderr_report("cosim hil: mission")
         self._stop = threading.Event()
         self.error: str | None = None
         self.mission = None
-        self.frames: TrueTrackFrames | None = None
+        self.frames = TrueTrackFrames(scenario)  # records the true track from the first frame on
         self.link = None
-        self._ready = threading.Event()
         self.thread = threading.Thread(target=self._run, name="hil-mission", daemon=True)
         self.thread.start()
-        self._ready.wait(timeout=30.0)
 
     def record(self, world) -> None:
-        if self.frames is not None:
+        if self.thread.is_alive():  # an ended mission hears no more
             self.frames.record(world)
 
     def _run(self) -> None:
@@ -113,27 +124,30 @@ class HilMission:
         from cosim.onboard.mavlink.tlog import TlogWriter
         from cosim.onboard.mavlink.transport import open_url
 
+        from cosim.world import seed_streams
+
+        say = self.report
         transport = tlog = logs = None
         try:
-            transport = open_url(self.url)
+            say(f"connecting to {self.url}")
+            transport = open_url(self.url, connect_timeout_s=self.open_timeout_s, report=say)
             self.link = link = Link(transport)
             tlog = TlogWriter(self.out_dir / "flight.tlog")
             link.add_hook(tlog.record)
             logs = MissionLogs(self.out_dir)
-            self.frames = TrueTrackFrames(self.scenario, link)
-            self._ready.set()
+            self.frames.link = link
             link.wait_vehicle(self.connect_timeout_s)
-            from cosim.world import seed_streams
-
             rng = np.random.default_rng(seed_streams(self.scenario.seed)["onboard"])
-            self.mission = Mission(link, self.frames, mission_config(self.scenario), logs, rng)
+            self.mission = Mission(link, self.frames, mission_config(self.scenario), logs, rng, report=say)
             while not self.mission.finished and not self._stop.is_set():
                 self.mission.tick()
                 time.sleep(POLL_PERIOD_S)
+            if self.mission.finished:
+                say(f"ended: {self.mission.terminated}; the bridge flies on without the mission (Ctrl-C to stop)")
         except (UserError, OSError) as exc:
             self.error = str(exc)
+            say(f"stopped: {exc}")
         finally:
-            self._ready.set()
             for closer in (logs, tlog, transport):
                 if closer is not None:
                     closer.close()
@@ -146,7 +160,7 @@ class HilMission:
         if m is None:
             return summary
         summary.update({
-            "terminated": m.terminated or ("running" if not m.finished else "budget"),
+            "terminated": m.terminated or "stopped",  # stopped: the bridge's run ended first (see phase)
             "phase": m.phase,
             "vehicle_time_s": round(self.link.vehicle_time_s, 3) if self.link is not None else None,
             "clock_offset_s": None if self.frames is None or not math.isfinite(self.frames.offset_s)
@@ -162,6 +176,8 @@ class HilMission:
         return summary
 
 
-def start_mission(world, connect_url: str, out_dir, scenario) -> HilMission:
-    """Start the onboard mission against `connect_url` (the autopilot's MAVLink port)."""
-    return HilMission(world, connect_url, Path(out_dir), scenario)
+def start_mission(world, connect_url: str, out_dir, scenario, open_timeout_s: float = 60.0) -> HilMission:
+    """Start the onboard mission against `connect_url` (the autopilot's MAVLink port), in a thread.
+
+    open_timeout_s: how long to keep trying to open that port (TCP: until the SITL listens)."""
+    return HilMission(world, connect_url, Path(out_dir), scenario, open_timeout_s=open_timeout_s)

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -74,11 +76,26 @@ def make_frame_source(spec: str, scenario: Scenario, link: Link):
     raise UserError(f"--sniffer {spec!r}: expected sim:SCENARIO, pcap:FILE or iface:NAME")
 
 
-def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 15.0,
-               max_wall_s: float | None = None) -> dict:
+def stderr_report(prefix: str) -> Callable[[str], None]:
+    """A mission `report` that prints each line to stderr as it happens, after `prefix`."""
+    def report(text: str) -> None:
+        print(f"{prefix}: {text}", file=sys.stderr, flush=True)
+    return report
+
+
+def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
+               max_wall_s: float | None = None, report: Callable[[str], None] | None = None) -> dict:
+    """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
+
+    connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
+    then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
+    progress and failures as they happen (default: printed to stderr).
+    """
+    say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    transport = open_url(connect)
+    say(f"connecting to {connect}")
+    transport = open_url(connect, connect_timeout_s=connect_timeout_s, report=say)
     link = Link(transport)
     tlog = TlogWriter(out_dir / "flight.tlog")
     link.add_hook(tlog.record)
@@ -88,11 +105,12 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
         mission = Mission(link, frames, mission_config(scenario), logs,
-                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]))
+                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]), report=say)
         while not mission.finished:
             mission.tick()
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
-                mission.failures.append(f"stopped after --max-wall {max_wall_s:g} s")
+                mission.failures.append(f"stopped after --max-wall {max_wall_s:g} s (phase {mission.phase})")
+                say(mission.failures[-1])
                 break
             time.sleep(POLL_PERIOD_S)
     finally:
@@ -102,7 +120,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
-        "terminated": mission.terminated or "budget",
+        "terminated": mission.terminated or "stopped",  # stopped: --max-wall ended it first
         "devices": [{"mac": mac, "estimate_enu_m": [round(e.east_m, 2), round(e.north_m, 2), 0.0],
                      "n_measurements": e.n_measurements, "converged": e.converged,
                      "n_frames": mission.frames_kept.get(mac, 0)} for mac, e in mission.planner.estimates.items()],

@@ -8,11 +8,23 @@ Everything is driven by the vehicle's clock (`link.vehicle_time_s`, from the
 autopilot's `time_boot_ms`); nothing here reads the wall clock, so the same
 code runs lock-stepped against the simulation and against a real autopilot.
 
-Phases: connect (first HEARTBEAT) -> setup (telemetry rates, upload the scan
-as a mission) -> scan (AUTO) -> search (each planner decision becomes a
-DO_REPOSITION circle) -> return (RTL, until the aircraft is back over home)
--> done. The mission ends the search with `terminated` = converged | budget |
-battery_reserve | link_lost.
+Phases: connect (first HEARTBEAT; ask for the telemetry rates) -> wait (until
+the vehicle is ready: past its boot, home known, a position seen; see
+`Link.not_ready_for_mission`) -> setup (upload the scan as a mission - after a
+NAV_TAKEOFF when the aircraft is on the ground -, retried while ArduPlane
+answers MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner
+decision becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is
+back over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
+search ends converged | budget | battery_reserve (then RTL); the mission stops
+without flying the search on link_lost (no HEARTBEAT for LINK_TIMEOUT_S),
+not_ready (not ready within `ready_timeout_s`), mission_refused (the vehicle
+answered the upload with an error, NO_SPACE after NO_SPACE_TRIES tries),
+mission_timeout (it never finished the upload protocol) or mode_refused (AUTO
+refused). `failures` keeps each problem's sentence.
+
+`report(text)` (default: nothing) hears, as it happens, what the mission waits
+for, what it uploads, each refusal and retry, the launch and every ending; the
+commands pass one that prints to stderr.
 
 Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
@@ -24,6 +36,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -38,7 +51,10 @@ from cosim.onboard.navfilter import NavFilter
 from cosim.onboard.locate.bayes_planner import BayesParams, BayesPlanner
 from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
-TERMINATIONS = ("converged", "budget", "battery_reserve", "link_lost")
+SEARCH_ENDINGS = ("converged", "budget", "battery_reserve")  # the search ran: the aircraft is sent home (RTL)
+# The mission stops without an RTL: the link is gone, or the search never began.
+STOPS = ("link_lost", "not_ready", "mission_refused", "mission_timeout", "mode_refused")
+TERMINATIONS = (*SEARCH_ENDINGS, *STOPS)
 
 # Seconds without a vehicle HEARTBEAT (on the link clock) before the link counts as lost.
 LINK_TIMEOUT_S = 5.0
@@ -46,6 +62,15 @@ LINK_TIMEOUT_S = 5.0
 HOME_REACHED_MARGIN_M = 40.0
 # Give up waiting for the aircraft to come home after this long (s of vehicle time).
 RETURN_TIMEOUT_S = 600.0
+# Before the upload (seconds of vehicle time): ask again for HOME_POSITION this often while it is unknown.
+HOME_REQUEST_PERIOD_S = 5.0
+# ArduPlane answers MAV_MISSION_NO_SPACE while its mission storage is not set up (at boot):
+# try the upload this many times in all, this far apart (vehicle time).
+NO_SPACE_TRIES = 10
+NO_SPACE_RETRY_S = 2.0
+# STATUSTEXT at this severity or worse (MAV_SEVERITY_WARNING = 4) is reported before the launch
+# (ArduPlane's "PreArm: ..." reasons, "Only 0 items are supported").
+REPORT_SEVERITY = 4
 # The reserve rule wants means, not one gust: the electrical power is the slope of the
 # autopilot's energy counter (BATTERY_STATUS) over this window (a 1 Hz sample of V * I
 # misses the current's spikes and read 20 % low), the wind an average over WIND_TAU_S.
@@ -80,6 +105,8 @@ class MissionConfig:
     snapshot_times_s: tuple[float, ...] = (305.0, 532.0)  # the paper's 5:05 and 8:52; the end is added
     snapshot_grid: int = 50
     bayes: BayesParams | None = None  # the Bayesian locator (planner.method: bayes); None: the paper's GP-EI
+    takeoff_alt_m: float = 30.0  # NAV_TAKEOFF height above home for a ground start (at most alt_m)
+    ready_timeout_s: float = 300.0  # vehicle seconds to wait for a ready vehicle before giving up
 
 
 @dataclass
@@ -99,8 +126,9 @@ class Mission:
     """See the module docstring."""
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
-                 rng: np.random.Generator):
+                 rng: np.random.Generator, report: Callable[[str], None] | None = None):
         self.link = link
+        self.report = report if report is not None else _quiet
         self.frames = frames
         self.config = config
         self.logs = logs
@@ -142,6 +170,13 @@ class Mission:
         self._t_return_s: float | None = None
         self.t_home_s: float | None = None
         self._scan_last_seq: int | None = None
+        self._wait_reason: str | None = None
+        self._t_wait0_s: float | None = None  # vehicle time the readiness wait started (once it has a clock)
+        self._t_home_asked_s = 0.0
+        self._upload_tries = 0
+        self._t_retry_upload_s: float | None = None
+        self._takeoff_alt_m: float | None = None  # the uploaded NAV_TAKEOFF's height, None: none uploaded
+        self._launch_said: set[str] = set()
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -151,15 +186,18 @@ class Mission:
             self._on_event(event)
         self._t_s = max(self._t_s, self.link.vehicle_time_s)
         if self.link.connected and self.link.seconds_since_heartbeat() > LINK_TIMEOUT_S:
-            self._end_search("link_lost")
-            self._finish()
+            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {LINK_TIMEOUT_S:g} s "
+                                    f"(phase {self.phase})")
             return
-        if self.phase == "connect":
-            if self.link.connected:
-                self._setup()
+        if self.phase == "connect" and self.link.connected:
+            self._connect()
+        if self.phase == "wait":
+            self._wait_ready()
         elif self.phase == "setup":
             self._check_setup()
         elif self.phase in ("scan", "search"):
+            if self._takeoff_alt_m is not None:
+                self._watch_launch()
             self._take_frames()
             self._search_step()
         elif self.phase == "return":
@@ -179,6 +217,11 @@ class Mission:
         elif isinstance(ev, tm.MissionProgress):
             if ev.reached and self._scan_last_seq is not None and ev.seq >= self._scan_last_seq:
                 self.planner.notify_scan_done(ev.t_s)
+        elif isinstance(ev, tm.StatusText):
+            before_launch = self.phase in ("connect", "wait", "setup") or (
+                self._takeoff_alt_m is not None and "airborne" not in self._launch_said)
+            if ev.severity <= REPORT_SEVERITY and before_launch:
+                self.report(f"vehicle says: {ev.text}")
 
     def _on_position(self, ev: tm.Position) -> None:
         c = self.config
@@ -241,31 +284,98 @@ class Mission:
         lat, lon, _ = self.config.origin.to_geodetic(east_m, north_m, 0.0)
         return lat, lon
 
-    def _setup(self) -> None:
+    def _connect(self) -> None:
+        v = self.link.vehicle
+        self.report(f"vehicle found: {v.flavour} (sysid {v.sysid}, component {v.compid}), mode {self.link.mode}")
         self.link.request_streams(self.config.stream_rates_hz)
-        waypoints = [(*self._latlon(e, n), self.config.alt_m) for e, n in self.planner.scan_waypoints()]
-        self._pending_upload = self.link.upload_mission(waypoints)
-        # ArduPilot numbers the scan 1..n after home at 0; PX4 0..n-1.
-        self._scan_last_seq = len(waypoints) - (1 if self.link.flavour == "px4" else 0)
+        self.phase = "wait"
+
+    def _wait_ready(self) -> None:
+        """Upload the scan once the vehicle is ready; say what it waits for; give up after ready_timeout_s."""
+        reason = self.link.not_ready_for_mission()
+        if reason is None:
+            self._upload()
+            return
+        if reason != self._wait_reason:
+            self._wait_reason = reason
+            self.report(f"waiting for the vehicle before uploading the scan: {reason}")
+        if self._t_wait0_s is None:
+            if self.link.vehicle_clock_known:  # timeouts run on the vehicle's clock, once it has one
+                self._t_wait0_s = self._t_home_asked_s = self._t_s
+            return
+        if self.link.home is None and self._t_s - self._t_home_asked_s >= HOME_REQUEST_PERIOD_S:
+            self._t_home_asked_s = self._t_s
+            self.link.request_message("HOME_POSITION")  # sent when set or asked for: ask again
+        if self._t_s - self._t_wait0_s > self.config.ready_timeout_s:
+            self._fail("not_ready", f"the vehicle was not ready for the mission within "
+                                    f"{self.config.ready_timeout_s:g} s: {reason}")
+
+    def _upload(self) -> None:
+        c = self.config
+        waypoints = [(*self._latlon(e, n), c.alt_m) for e, n in self.planner.scan_waypoints()]
+        takeoff = None if self.link.airborne else min(c.takeoff_alt_m, c.alt_m)
+        self._pending_upload = self.link.upload_mission(waypoints, takeoff_alt_m=takeoff)
+        self._takeoff_alt_m = takeoff
+        self._upload_tries += 1
+        # ArduPilot numbers the items from 1 after home at 0; PX4 from 0. A take-off comes first.
+        first_seq = (0 if self.link.flavour == "px4" else 1) + (takeoff is not None)
+        self._scan_last_seq = first_seq + len(waypoints) - 1
+        if self._upload_tries == 1:
+            lat, lon, alt = self.link.home
+            how = (f"after a NAV_TAKEOFF to {takeoff:g} m (the aircraft is on the ground)" if takeoff is not None
+                   else "no take-off (the aircraft is airborne)")
+            self.report(f"vehicle ready (home {lat:.6f}, {lon:.6f}, {alt:.1f} m): uploading the scan, "
+                        f"{len(waypoints)} waypoints at {c.alt_m:g} m, {how}")
         self.phase = "setup"
 
     def _check_setup(self) -> None:
         up = self._pending_upload
+        if self._t_retry_upload_s is not None:
+            if self._t_s >= self._t_retry_upload_s:
+                self._t_retry_upload_s = None
+                self._upload()
+            return
         if self._pending_start is None:
             if up.done and up.accepted:
+                self.report(f"scan mission accepted ({up.count} items): switching to AUTO")
                 self._pending_start = self.link.start_mission()
+            elif up.done and up.no_space and self._upload_tries < NO_SPACE_TRIES:
+                self._t_retry_upload_s = self._t_s + NO_SPACE_RETRY_S
+                self.report(f"the vehicle has no room for the mission yet (MAV_MISSION_NO_SPACE: still starting?); "
+                            f"upload {self._upload_tries + 1} of {NO_SPACE_TRIES} in {NO_SPACE_RETRY_S:g} s")
             elif up.done:
-                self._fail(f"scan mission upload failed: {up.error}")
+                tries = f" ({self._upload_tries} tries)" if self._upload_tries > 1 else ""
+                self._fail("mission_refused" if up.refused else "mission_timeout",
+                           f"scan mission upload failed{tries}: {up.error}")
             return
         start = self._pending_start
         if start.done and start.accepted:
             self.phase = "scan"
+            self.report("AUTO: flying the scan" + (" from its NAV_TAKEOFF" if self._takeoff_alt_m is not None else ""))
         elif start.done:
-            self._fail(f"could not switch to AUTO for the scan: {start.error}")
+            self._fail("mode_refused", f"could not switch to AUTO for the scan: {start.error}")
 
-    def _fail(self, message: str) -> None:
+    def _watch_launch(self) -> None:
+        """Say, once each, that a ground start waits to be armed, and when it is airborne."""
+        said = self._launch_said
+        if "airborne" in said:
+            return
+        if self.link.airborne:
+            said.add("airborne")
+            self.report(f"airborne: climbing out to {self._takeoff_alt_m:g} m, then the scan")
+        elif self.link.armed is False and "disarmed" not in said:
+            said.add("disarmed")
+            self.report("on the ground in AUTO but disarmed: arm the aircraft (e.g. MAVProxy `arm throttle`) "
+                        "and ArduPlane launches on the NAV_TAKEOFF; the mission never arms it")
+        elif self.link.armed and "armed" not in said:
+            said.add("armed")
+            self.report("armed on the ground: waiting for the launch")
+
+    def _fail(self, reason: str, message: str) -> None:
+        """End the mission for `reason` (a TERMINATIONS entry) without flying on; `message` says why."""
         self.failures.append(message)
-        self._end_search("link_lost")
+        self.report(message)
+        self._end_search(reason)
         self._finish()
 
     def _take_frames(self) -> None:
@@ -317,7 +427,8 @@ class Mission:
         if self.terminated is None:
             self.terminated = reason
             self.t_end_search_s = self._t_s
-        if reason != "link_lost" and self.phase != "return":
+        if reason not in STOPS and self.phase != "return":
+            self.report(f"search ended: {reason} at {self._t_s:.0f} s (vehicle time); returning home (RTL)")
             self._pending_rtl = self.link.return_to_launch()
             self._t_return_s = self._t_s
             self.phase = "return"
@@ -325,15 +436,18 @@ class Mission:
     def _return_step(self) -> None:
         if self._pending_rtl is not None and self._pending_rtl.done and not self._pending_rtl.accepted:
             self.failures.append(f"RTL refused: {self._pending_rtl.error}")
+            self.report(f"RTL refused: {self._pending_rtl.error}; asking again")
             self._pending_rtl = self.link.return_to_launch()
         if self._position is not None:
             d = math.hypot(self._position[0] - self._home_en[0], self._position[1] - self._home_en[1])
             if d <= self.config.loiter_radius_m + HOME_REACHED_MARGIN_M:
                 self.t_home_s = self._t_s
+                self.report(f"back over home at {self._t_s:.0f} s: mission done ({self.terminated})")
                 self._finish()
                 return
         if self._t_s - self._t_return_s > RETURN_TIMEOUT_S:
             self.failures.append("the aircraft did not reach home within the return timeout")
+            self.report(f"the aircraft did not reach home within {RETURN_TIMEOUT_S:g} s: mission stopped")
             self._finish()
 
     def _finish(self) -> None:
@@ -396,3 +510,7 @@ class Mission:
     @property
     def power_w(self) -> float | None:
         return self._power_w
+
+
+def _quiet(_text: str) -> None:
+    """The default report: say nothing (the lock-stepped co-simulation)."""

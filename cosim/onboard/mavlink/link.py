@@ -16,15 +16,16 @@ aircraft's own bus is), compid 191 `MAV_COMP_ID_ONBOARD_COMPUTER`, heartbeat
 `MAV_TYPE_ONBOARD_CONTROLLER` / `MAV_AUTOPILOT_INVALID` at 1 Hz on the link's
 clock. The vehicle is the first component whose HEARTBEAT names a real
 autopilot (then, unless `request_home=False`, the link asks it for
-HOME_POSITION once, kept in `link.home`); its `autopilot` field picks the
-command flavour:
+HOME_POSITION once, kept in `link.home`; a HOME_POSITION that came before that
+first HEARTBEAT is kept too, and applied if it came from the vehicle's system);
+its `autopilot` field picks the command flavour:
 
 - ArduPilot (Plane): modes by `MAV_CMD_DO_SET_MODE` (param1 = 1 custom, param2 =
   Plane mode number); circle a point by `COMMAND_INT` + `MAV_CMD_DO_REPOSITION`
   (frame GLOBAL_RELATIVE_ALT_INT, param2 = MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
   param3 = radius m, param4 = 0 clockwise / 1 counter-clockwise, as
   ArduPlane's `handle_command_int_do_reposition` reads it); missions with
-  seq 0 = home (ArduPilot's rule).
+  seq 0 = home (ArduPilot's rule; never sent while home is unknown).
 - PX4: modes by main/sub mode (param2/param3); circle by `MAV_CMD_DO_ORBIT`
   (param1 = radius, + clockwise, frame GLOBAL_INT, AMSL altitude); missions
   without a home item.
@@ -40,6 +41,12 @@ simulation's clock in lock-step, the transport's monotonic wall clock on a real
 link. Events are stamped with the *vehicle's* time (`time_boot_ms`), see
 `telemetry.py`; `link.vehicle_time_s` is the latest vehicle time seen.
 
+Readiness. `not_ready_for_mission()` is None once the vehicle can take a mission
+(identified, past its boot - not INITIALISING -, home known, a position seen),
+else a short reason ('vehicle INITIALISING', 'home position not known yet').
+ArduPlane answers an upload it gets while booting with MAV_MISSION_NO_SPACE.
+`airborne` says whether the position says it flies (None before a position).
+
 Hooks: `add_hook(fn)` calls `fn(direction, raw, t_s)` for every packet both ways
 ('in' / 'out', the raw MAVLink bytes, vehicle time) - e.g. `TlogWriter.record`.
 
@@ -53,11 +60,13 @@ API (all commands return at once with a Pending* object):
     reposition(lat_deg, lon_deg, relative_alt_m, radius_m, clockwise=True)
     change_speed(airspeed_mps) / return_to_launch() / start_mission()
     command_long(cmd, p1..p7) / command_int(cmd, frame, p1..p4, x, y, z)
-    upload_mission([(lat_deg, lon_deg, relative_alt_m), ...]) -> PendingMission
+    upload_mission([(lat_deg, lon_deg, relative_alt_m), ...], takeoff_alt_m=None) -> PendingMission
+    not_ready_for_mission() -> str | None; airborne -> bool | None
     get_param(name) / set_param(name, value) -> PendingParam
     wait_vehicle(timeout_s) -> VehicleInfo; wait(pending, timeout_s=None)   (real links)
-    state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, home,
-           last_position, vehicle_time_s, seconds_since_heartbeat(), sent, received
+    state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, system_status, armed,
+           home, last_position, vehicle_time_s, vehicle_clock_known, seconds_since_heartbeat(),
+           sent, received
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
 
@@ -89,6 +98,16 @@ _PX4_EQUIVALENT = {
     "CIRCLE": ("AUTO", "LOITER"),
 }
 _ARDUPLANE_NUMBERS = {name: number for number, name in tm.ARDUPLANE_MODES.items()}
+
+# A position this high above home, or this fast over the ground, is a flying aircraft.
+AIRBORNE_RELATIVE_ALT_M = 5.0
+AIRBORNE_GROUNDSPEED_MPS = 5.0
+# MAV_CMD_NAV_TAKEOFF param1 on a plane: the minimum pitch of the climb-out (a flying wing: 12-15 deg).
+TAKEOFF_PITCH_DEG = 12.0
+# Heartbeat states of a vehicle still starting (ArduPlane reports its INITIALISING mode
+# as CALIBRATING, and UNINIT / BOOT before its GCS code runs).
+_BOOTING_STATES = (mavlink2.MAV_STATE_UNINIT, mavlink2.MAV_STATE_BOOT, mavlink2.MAV_STATE_CALIBRATING)
+_ARDUPLANE_INITIALISING = 16
 
 # Default telemetry rates the mission asks for (Hz), by message name.
 DEFAULT_RATES_HZ = {
@@ -146,10 +165,14 @@ class Link:
         self.received = 0
         self.vehicle: VehicleInfo | None = None
         self.vehicle_time_s = 0.0
+        self.vehicle_clock_known = False  # a message stamped with time_boot_ms has arrived
         self.custom_mode: int | None = None
+        self.system_status: int | None = None  # MAV_STATE of the vehicle's last HEARTBEAT
+        self.armed: bool | None = None
         self._mode_name: str | None = None
         self.last_heartbeat_s: float | None = None   # link clock, last vehicle HEARTBEAT
         self.home: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
+        self._early_homes: dict[int, tuple[float, float, float]] = {}  # sysid -> HOME_POSITION before identification
         self.last_position: tm.Position | None = None
         self._next_heartbeat_s = -math.inf
         self._commands: dict[int, deque[PendingCommand]] = {}
@@ -221,6 +244,8 @@ class Link:
         t_msg = tm.message_time_s(msg, self.vehicle_time_s)
         if t_msg > self.vehicle_time_s:
             self.vehicle_time_s = t_msg
+        if not self.vehicle_clock_known and getattr(msg, "time_boot_ms", None) is not None:
+            self.vehicle_clock_known = True
         for fn in self._hooks:
             fn("in", bytes(msg.get_msgbuf()), self.vehicle_time_s)
         kind = msg.get_type()
@@ -230,16 +255,23 @@ class Link:
                     and msg.type != mavlink2.MAV_TYPE_GCS):
                 flavour = "px4" if msg.autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "ardupilot"
                 self.vehicle = VehicleInfo(src[0], src[1], msg.type, msg.autopilot, flavour)
+                if src[0] in self._early_homes:
+                    self.home = self._early_homes[src[0]]  # sent before we knew the vehicle: still its home
+                self._early_homes.clear()
                 if self.request_home:
                     # Home is sent when it changes or on request: ask, in case we came late.
                     self.home_request = self.request_message("HOME_POSITION")
             else:
+                if kind == "HOME_POSITION":
+                    self._early_homes[src[0]] = _home_of(msg)
                 return
         if src != (self.vehicle.sysid, self.vehicle.compid):
             return  # another GCS or component on the network: not our vehicle
         event = tm.decode(msg, self.vehicle_time_s)
         if kind == "HEARTBEAT":
             self.last_heartbeat_s = now_s
+            self.system_status = msg.system_status
+            self.armed = event.armed
             if msg.custom_mode != self.custom_mode:
                 previous = self._mode_name
                 self.custom_mode = msg.custom_mode
@@ -256,11 +288,46 @@ class Link:
         elif kind == "PARAM_VALUE":
             self._on_param_value(event, now_s)
         elif kind == "HOME_POSITION":
-            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            self.home = _home_of(msg)
         elif kind == "GLOBAL_POSITION_INT":
             self.last_position = event
         if event is not None:
             events.append(event)
+
+    # ---------------------------------------------------------------- readiness
+    def not_ready_for_mission(self) -> str | None:
+        """None when the vehicle can take a mission now, else what it still lacks (one short phrase).
+
+        Ready means: identified (a HEARTBEAT), past its boot (HEARTBEAT system_status not
+        UNINIT / BOOT / CALIBRATING, and on ArduPilot not in its INITIALISING mode), home
+        known (a HOME_POSITION: the autopilot sets it at its first GPS fix) and a position
+        seen (GLOBAL_POSITION_INT: whether it is airborne decides the take-off).
+        """
+        if self.vehicle is None:
+            return "no vehicle HEARTBEAT yet"
+        if self.system_status in _BOOTING_STATES or (
+                self.flavour != "px4" and self.custom_mode == _ARDUPLANE_INITIALISING):
+            status = mavlink2.enums["MAV_STATE"].get(self.system_status)
+            return f"vehicle INITIALISING ({status.name if status else self.system_status})"
+        if self.home is None:
+            return "home position not known yet (no HOME_POSITION: the autopilot sets home at its first GPS fix)"
+        if self.last_position is None:
+            return "no position (GLOBAL_POSITION_INT) from the vehicle yet"
+        return None
+
+    @property
+    def airborne(self) -> bool | None:
+        """Is the aircraft flying? None before a position. ArduPilot: HEARTBEAT system_status
+        ACTIVE (ArduPlane's `is_flying()`); otherwise, and on PX4 (ACTIVE = armed there), the
+        last position is more than AIRBORNE_RELATIVE_ALT_M above home or moving faster than
+        AIRBORNE_GROUNDSPEED_MPS over the ground."""
+        p = self.last_position
+        if p is None:
+            return None
+        if self.flavour != "px4" and self.system_status == mavlink2.MAV_STATE_ACTIVE:
+            return True
+        return (p.relative_alt_m > AIRBORNE_RELATIVE_ALT_M
+                or math.hypot(p.vel_ned_mps[0], p.vel_ned_mps[1]) > AIRBORNE_GROUNDSPEED_MPS)
 
     # ----------------------------------------------------------------- commands
     def _target(self) -> tuple[int, int]:
@@ -394,27 +461,40 @@ class Link:
         return self.command_long(mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH)
 
     # ------------------------------------------------------------------ mission
-    def upload_mission(self, waypoints: list[tuple[float, float, float]]) -> PendingMission:
+    def upload_mission(self, waypoints: list[tuple[float, float, float]], *, takeoff_alt_m: float | None = None,
+                       takeoff_pitch_deg: float = TAKEOFF_PITCH_DEG) -> PendingMission:
         """Upload NAV_WAYPOINTs [(lat deg, lon deg, alt m above home), ...].
 
         ArduPilot gets seq 0 = home (its convention; the vehicle keeps its own home)
-        then the waypoints as 1..n; PX4 gets the waypoints from seq 0. Start it with
+        then the waypoints as 1..n; PX4 gets the waypoints from seq 0. With
+        `takeoff_alt_m`, a MAV_CMD_NAV_TAKEOFF to that height above home comes first
+        (seq 1 on ArduPilot, 0 on PX4; param1 = `takeoff_pitch_deg`, the plane's minimum
+        climb pitch; its lat/lon the first waypoint's: ArduPlane ignores them, PX4 climbs
+        out towards them), so an aircraft on the ground launches in AUTO. Start it with
         `start_mission()`. A new upload supersedes one still running.
+
+        Raises ValueError on ArduPilot while home is unknown (no HOME_POSITION yet):
+        wait for `not_ready_for_mission()` to be None first.
         """
         ts, tc = self._target()
-        items = []
+        items = []  # (frame, command, param1, lat deg, lon deg, z m)
         if self.flavour != "px4":
-            home = self.home
-            if home is None and self.last_position is not None:
-                p = self.last_position
-                home = (p.lat_deg, p.lon_deg, p.alt_m - p.relative_alt_m)
-            home = home or (0.0, 0.0, 0.0)
-            items.append((mavlink2.MAV_FRAME_GLOBAL_INT, home[0], home[1], home[2]))
+            if self.home is None:
+                raise ValueError("no mission without home: the vehicle has sent no HOME_POSITION yet "
+                                 "(wait until not_ready_for_mission() is None)")
+            lat, lon, alt = self.home
+            items.append((mavlink2.MAV_FRAME_GLOBAL_INT, mavlink2.MAV_CMD_NAV_WAYPOINT, 0, lat, lon, alt))
+        if takeoff_alt_m is not None:
+            if not waypoints:
+                raise ValueError("a take-off needs a first waypoint to climb out towards")
+            lat, lon, _ = waypoints[0]
+            items.append((mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink2.MAV_CMD_NAV_TAKEOFF,
+                          float(takeoff_pitch_deg), lat, lon, float(takeoff_alt_m)))
         for lat, lon, alt in waypoints:
-            items.append((mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, lat, lon, alt))
-        msgs = [self._mav.mission_item_int_encode(ts, tc, seq, frame, mavlink2.MAV_CMD_NAV_WAYPOINT, 0, 1,
-                                                  0, 0, 0, 0, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
-                for seq, (frame, lat, lon, alt) in enumerate(items)]
+            items.append((mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink2.MAV_CMD_NAV_WAYPOINT, 0, lat, lon, alt))
+        msgs = [self._mav.mission_item_int_encode(ts, tc, seq, frame, command, 0, 1, p1, 0, 0, 0,
+                                                  int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+                for seq, (frame, command, p1, lat, lon, alt) in enumerate(items)]
         build_count = lambda: self._mav.mission_count_encode(ts, tc, len(msgs))
         mission = PendingMission(msgs, build_count, self.max_tries, self.retry_interval_s)
         self._upload.start(mission, self.clock(), self.vehicle_time_s)
@@ -484,6 +564,11 @@ class Link:
             if not pending.done:
                 sleep(0.005)
         return pending
+
+
+def _home_of(msg) -> tuple[float, float, float]:
+    """HOME_POSITION -> (lat deg, lon deg, alt m AMSL)."""
+    return msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
 
 
 class RepositionRoute:

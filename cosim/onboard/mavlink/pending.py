@@ -73,21 +73,53 @@ class PendingCommand(_Retrying):
         return f"PendingCommand({self.name}, tries={self.tries}, {state})"
 
 
+def mission_result_name(result: int) -> str:
+    """MAV_MISSION_RESULT number -> its name, e.g. 4 -> 'MAV_MISSION_NO_SPACE'."""
+    entry = mavlink2.enums["MAV_MISSION_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_MISSION_RESULT {result}"
+
+
 class PendingMission(_Retrying):
-    """A mission upload (MISSION_COUNT -> MISSION_REQUEST_INT* -> MISSION_ITEM_INT* -> MISSION_ACK)."""
+    """A mission upload (MISSION_COUNT -> MISSION_REQUEST_INT* -> MISSION_ITEM_INT* -> MISSION_ACK).
+
+    When `.done`, `.outcome` says how it ended, so a caller can tell a refusal it may
+    retry from one it may not:
+      'accepted'   every item asked for and MISSION_ACK ACCEPTED
+      'refused'    the vehicle answered MISSION_ACK with an error: `.result` is the
+                   MAV_MISSION_RESULT; `.no_space` for MAV_MISSION_NO_SPACE (ArduPlane
+                   answers it while its mission storage is not set up yet, at boot)
+      'timed_out'  no answer after `max_tries` sends
+      'superseded' a newer upload replaced it
+    """
 
     def __init__(self, items: list, build_count: Callable[[], object], max_tries: int, retry_interval_s: float):
         super().__init__(max_tries, retry_interval_s)
         self.items = items            # MISSION_ITEM_INT messages, seq order
         self.count = len(items)
         self._build_count = build_count  # -> the MISSION_COUNT message
-        self.result: int | None = None  # MAV_MISSION_RESULT
+        self.result: int | None = None  # MAV_MISSION_RESULT of the MISSION_ACK, None before / without one
+        self.outcome: str | None = None  # see the class docstring
         self.last_sent_seq: int | None = None  # None: the count is what we last sent
         self.max_seq_requested = -1
 
     @property
     def accepted(self) -> bool:
         return self.done and self.error is None
+
+    @property
+    def refused(self) -> bool:
+        """The vehicle answered, and not with ACCEPTED for the whole mission."""
+        return self.outcome == "refused"
+
+    @property
+    def no_space(self) -> bool:
+        """Refused with MAV_MISSION_NO_SPACE (worth retrying while the vehicle boots)."""
+        return self.refused and self.result == mavlink2.MAV_MISSION_NO_SPACE
+
+    def _end(self, t_s: float, outcome: str, error: str | None = None) -> None:
+        if not self.done:
+            self.outcome = outcome
+        self._finish(t_s, error)
 
     def __repr__(self):
         state = "pending" if not self.done else (self.error or "accepted")
@@ -134,7 +166,7 @@ class MissionUpload:
     def start(self, mission: PendingMission, now_s: float, t_s: float) -> None:
         """Begin uploading `mission`; it supersedes one still running."""
         if self.mission is not None:
-            self.mission._finish(t_s, "mission upload superseded by a newer one")
+            self.mission._end(t_s, "superseded", "mission upload superseded by a newer one")
         self.mission = mission
         self._send_step(mission, now_s)
 
@@ -164,17 +196,19 @@ class MissionUpload:
         mission.result = result
         self.mission = None
         if result == mavlink2.MAV_MISSION_ACCEPTED and mission.max_seq_requested == mission.count - 1:
-            mission._finish(t_s)
+            mission._end(t_s, "accepted")
+        elif result == mavlink2.MAV_MISSION_ACCEPTED:
+            mission._end(t_s, "refused", f"mission upload: vehicle acknowledged after asking for "
+                                         f"{mission.max_seq_requested + 1} of {mission.count} items")
         else:
-            name = mavlink2.enums["MAV_MISSION_RESULT"].get(result)
-            mission._finish(t_s, f"mission upload refused: {name.name if name else result}")
+            mission._end(t_s, "refused", f"mission upload refused: {mission_result_name(result)}")
 
     def service(self, now_s: float, t_s: float) -> None:
         """Re-send the last step when due; give up after `max_tries` sends without progress."""
         mission = self.mission
         if mission is not None and mission._due(now_s):
             if mission._timed_out():
-                mission._finish(t_s, f"mission upload: no answer after {mission.tries} tries: timed out")
+                mission._end(t_s, "timed_out", f"mission upload: no answer after {mission.tries} tries: timed out")
                 self.mission = None
             else:
                 self._send_step(mission, now_s)

@@ -18,9 +18,11 @@ to test the retry logic against a poor radio link.
 `open_url(url)` opens `udpin:HOST:PORT`, `udpout:HOST:PORT`, `tcp:HOST:PORT`,
 `tcpin:HOST:PORT` or a serial device (`/dev/ttyUSB0:57600`, `COM3:57600`) through
 pymavlink's `mavutil` connections, used only as byte pipes (we never use their
-parser or their global dialect). Its clock is the monotonic wall clock: the one
-place in the onboard code where wall time is allowed, because a real link's
-timeouts are real.
+parser or their global dialect). `open_url(url, connect_timeout_s=60.0,
+report=print_to_stderr)` keeps trying a TCP peer that is not listening yet (an
+autopilot SITL started after us) and says so, instead of failing at once. Its
+clock is the monotonic wall clock: the one place in the onboard code where wall
+time is allowed, because a real link's timeouts are real.
 """
 
 from __future__ import annotations
@@ -154,30 +156,69 @@ def parse_url(url: str) -> tuple[str, str, int | None]:
                     "tcp:HOST:PORT, tcpin:HOST:PORT or a serial device like /dev/ttyUSB0:57600")
 
 
-def open_url(url: str, *, tcp_retries: int = 2, connect_timeout_s: float = 5.0) -> UrlTransport:
+TCP_RETRY_PERIOD_S = 1.0   # a TCP peer not listening yet is tried again this often
+TCP_REPORT_PERIOD_S = 10.0  # and the wait is reported this often
+
+
+def open_url(url: str, *, connect_timeout_s: float = 0.0, attempt_timeout_s: float = 5.0,
+             report: Callable[[str], None] | None = None, sleep: Callable[[float], None] = time.sleep) -> UrlTransport:
     """Open a real link. An address that cannot be opened raises UserError naming it.
 
-    A TCP peer that refuses is retried `tcp_retries` times (1 s apart, mavutil's rule);
-    one that does not answer at all gives up after `connect_timeout_s` per try.
-    A peer that opens but never talks is detected by the link's heartbeat timeout.
+    A TCP peer that is not listening (refused, reset, unreachable) is tried again
+    every TCP_RETRY_PERIOD_S, each time on a fresh socket, until `connect_timeout_s`
+    has passed (0: one try only); `report(text)` hears when the waiting starts and
+    every TCP_REPORT_PERIOD_S after. Each try gives up after `attempt_timeout_s`
+    (a host that does not answer at all). A peer that opens but never talks is
+    detected by the link's heartbeat timeout.
     """
     kind, where, baud = parse_url(url)
+    t0 = time.monotonic()
+    t_report = None
+    while True:
+        try:
+            return UrlTransport(url, _connect(kind, where, baud, attempt_timeout_s))
+        except OSError as exc:  # socket errors, serial errors: all mean "cannot open this"
+            reason = str(exc) or type(exc).__name__
+            waited_s = time.monotonic() - t0
+            if kind != "tcp" or waited_s + TCP_RETRY_PERIOD_S > connect_timeout_s:
+                if kind == "tcp" and connect_timeout_s > 0:
+                    raise UserError(f"cannot open MAVLink link {url}: nobody listened within {connect_timeout_s:g} s "
+                                    f"(last try: {reason}); is the autopilot running and serving MAVLink on TCP port "
+                                    f"{where.rsplit(':', 1)[1]}? (ArduPilot SITL: 5760 + 10 x instance)") from None
+                raise UserError(f"cannot open MAVLink link {url}: {reason}") from None
+            if report is not None and (t_report is None or waited_s - t_report >= TCP_REPORT_PERIOD_S):
+                if t_report is None:
+                    report(f"MAVLink {url}: nobody is listening yet ({reason}); trying again every "
+                           f"{TCP_RETRY_PERIOD_S:g} s for up to {connect_timeout_s:g} s - start the autopilot "
+                           f"(ArduPilot SITL serves MAVLink on TCP 5760 + 10 x instance)")
+                else:
+                    report(f"MAVLink {url}: still nobody listening after {waited_s:.0f} s")
+                t_report = waited_s
+            sleep(TCP_RETRY_PERIOD_S)
+
+
+def _connect(kind: str, where: str, baud: int | None, attempt_timeout_s: float):
+    """One try at opening a mavutil connection; OSError when it cannot be opened."""
     from pymavlink import mavutil  # imported here: mavutil does work at import time
 
     previous_timeout = socket.getdefaulttimeout()
     try:
         # mavutil prints its TCP retries on stdout; keep our output clean. Its TCP
         # connect has no timeout of its own: bound it through the socket default.
+        # retries=0 is one try: mavutil retries on the socket of the failed connect,
+        # which Linux answers with ECONNABORTED, so open_url retries with a new one.
         with contextlib.redirect_stdout(io.StringIO()):
             if kind == "serial":
                 conn = mavutil.mavserial(where, baud=baud, autoreconnect=False)
             else:
-                socket.setdefaulttimeout(connect_timeout_s if kind == "tcp" else previous_timeout)
-                conn = mavutil.mavlink_connection(f"{kind}:{where}", retries=tcp_retries, source_system=255)
-    except Exception as exc:  # socket errors, serial errors: all mean "cannot open this"
-        raise UserError(f"cannot open MAVLink link {url}: {exc or type(exc).__name__}") from None
+                socket.setdefaulttimeout(attempt_timeout_s if kind == "tcp" else previous_timeout)
+                conn = mavutil.mavlink_connection(f"{kind}:{where}", retries=0, source_system=255)
+    except OSError:
+        raise
+    except Exception as exc:  # serial errors and the like: "cannot open this" too
+        raise OSError(str(exc) or type(exc).__name__) from None
     finally:
         socket.setdefaulttimeout(previous_timeout)
     if kind == "tcp" and getattr(conn, "port", None) is None:
-        raise UserError(f"cannot open MAVLink link {url}: connection refused")
-    return UrlTransport(url, conn)
+        raise ConnectionRefusedError("connection refused")
+    return conn
