@@ -312,10 +312,10 @@ def test_no_px4_connecting_gives_a_clear_timeout():
 
 
 def test_parameter_file_matches_the_mapping():
-    """aircraft/ebee/px4.params (QGC format) routes servo 1/2 (left/right elevon) and motor 1
+    """aircraft/ebee/px4_hitl.params (QGC format) routes servo 1/2 (left/right elevon) and motor 1
     to the controls[] indices the mapping file reads, in SITL (PWM_MAIN) and HITL (HIL_ACT)."""
     params = {}
-    for line in (REPO / "aircraft" / "ebee" / "px4.params").read_text().splitlines():
+    for line in (REPO / "aircraft" / "ebee" / "px4_hitl.params").read_text().splitlines():
         if line.startswith("#") or not line.strip():
             continue
         vid, cid, name, value, kind = line.split("\t")
