@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.bridges.ardupilot_json import ArduPilotJsonBridge, decode_servo_packet
+from cosim.bridges.ardupilot_json import ArduPilotJsonBridge, decode_servo_packet, encode_servo_packet
 from cosim.bridges.errors import BridgeError
 from cosim.bridges.mapping import default_mapping
 from cosim.bridges.world import world_from_scenario
@@ -253,11 +253,40 @@ def test_bad_packets_are_counted_and_ignored_world_keeps_stepping_safely(rig, ca
     assert all(math.isfinite(a["airspeed"]) for a in answers)
 
 
-def test_silent_peer_raises_a_clear_timeout():
+def test_no_sitl_is_a_connect_timeout_that_names_the_serial0_wait():
     world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
     with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as bridge:
-        with pytest.raises(BridgeError, match=r"no servo packet on UDP port \d+ for 0.2 s"):
-            bridge.serve(idle_timeout_s=0.2, max_frames=10)
+        with pytest.raises(BridgeError, match=r"no servo packet from ArduPilot SITL on UDP port \d+ within 0.2 s "
+                                              r"\(--connect-timeout\).*--serial0 tcp:0"):
+            bridge.serve(connect_timeout_s=0.2, idle_timeout_s=30.0, max_frames=10)
+
+
+def test_first_packet_gets_the_connect_timeout_and_silence_after_it_the_idle_one():
+    """SITL's first packet may come late (it waits for a client on SERIAL0): a wait longer than
+    the in-flight silence timeout is not an error then; once frames flow, that silence is."""
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    bridge = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0)
+    errors: list[BridgeError] = []
+
+    def serve():
+        try:
+            bridge.serve(connect_timeout_s=20.0, idle_timeout_s=0.3, max_frames=100_000)
+        except BridgeError as exc:
+            errors.append(exc)
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    peer = SitlPeer(bridge.port)
+    try:
+        threading.Event().wait(0.9)  # three idle timeouts before the first packet
+        for k in range(20):
+            peer.exchange(k, [1500, 1500, 1500] + [1500] * 13)
+        thread.join(timeout=10.0)  # then SITL stops: the silence timeout ends the run
+    finally:
+        peer.close()
+        bridge.close()
+    assert not thread.is_alive() and len(errors) == 1
+    assert re.search(r"no servo packet on UDP port \d+ for 0.3 s \(after 20 frames\)", str(errors[0]))
+    assert bridge.stats.frames == 20
 
 
 def test_pwm_mapping_reaches_the_airframe_with_the_right_sign():
@@ -406,3 +435,77 @@ def test_same_seed_same_answers_byte_for_byte():
     a, b, c = run(3), run(3), run(4)
     assert a == b
     assert a != c  # another seed: other turbulence
+
+
+def test_battery_reaches_sim_json_as_our_pack():
+    """SIM_JSON's keytable has battery/voltage and battery/current (DATA_FLOAT: atof two characters
+    after the key): what it reads is our pack's terminal voltage and current, frame by frame."""
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as bridge:
+        for k in range(RATE):
+            text = bridge.handle(encode_servo_packet(RATE, k, [1500, 1500, 1800] + [1500] * 13)).decode()
+            p = text.index("battery") + len("battery") + 1
+            volt = float(re.match(r"[-0-9.e+]+", text[text.index("voltage", p) + len("voltage") + 2:]).group())
+            amp = float(re.match(r"[-0-9.e+]+", text[text.index("current", p) + len("current") + 2:]).group())
+            assert volt == world.battery.voltage_v and amp == world.battery.current_a
+    assert 3 * 3.5 < volt < 3 * 4.2 and amp > 1.0  # a 3S pack under an opened throttle
+    assert world.battery.consumed_mah > 0
+
+
+def test_frame_rate_wobble_is_counted_and_logged_once_it_holds(caplog):
+    """SITL's adjust_frame_time wobbles the rate by 1 Hz hundreds of times while it settles: every
+    change counts, but the log says a rate only once it has held for a second (then a real change)."""
+    import logging
+
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    pwm = [1500, 1500, 1550] + [1500] * 13
+    rates = [400 if k % 2 else 399 for k in range(800)] + [400] * 500 + [200] * 250
+    with caplog.at_level(logging.INFO, logger="cosim.bridges.ardupilot_json"):
+        with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as bridge:
+            for k, rate in enumerate(rates):
+                assert bridge.handle(encode_servo_packet(rate, k, pwm)) is not None
+    lines = [r.getMessage() for r in caplog.records if "frame rate" in r.getMessage()]
+    assert bridge.stats.rate_changes == 800
+    assert len(lines) == 2 and "frame rate 400 Hz" in lines[0] and "frame rate 200 Hz" in lines[1]
+
+
+def test_unusable_pwm_at_boot_is_logged_once_and_counted(caplog):
+    import logging
+
+    caplog.set_level(logging.INFO, logger="cosim.bridges.ardupilot_json")
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    with ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0) as bridge:
+        for k in range(200):  # ArduPilot sends 0 on outputs it has not started yet
+            bridge.handle(encode_servo_packet(RATE, k, [0] * 16))
+        for k in range(200, 300):
+            bridge.handle(encode_servo_packet(RATE, k, [1500, 1500, 1500] + [1500] * 13))
+    warnings = [r for r in caplog.records if "unusable PWM" in r.getMessage()]
+    back = [r for r in caplog.records if "usable again" in r.getMessage()]
+    assert bridge.stats.unsafe_frames == 200 and bridge.stats.frames == 300
+    assert len(warnings) == 1 and len(back) == 1 and "after 200 frame(s)" in back[0].getMessage()
+
+
+def test_pacing_holds_simulated_time_to_speed_times_wall_time():
+    """--speed 2 over real UDP: the simulated time flown never outruns twice the wall time
+    (a short run; a bound that pacing keeps, not a speed measurement)."""
+    import time
+
+    from cosim.bridges.pacing import Pacer
+
+    world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
+    bridge = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0, pacer=Pacer(2.0))
+    thread = threading.Thread(target=lambda: bridge.serve(idle_timeout_s=5.0, max_frames=200), daemon=True)
+    thread.start()
+    peer = SitlPeer(bridge.port)
+    try:
+        wall0 = time.monotonic()
+        for k in range(200):
+            peer.exchange(k, [1500, 1500, 1550] + [1500] * 13)
+        wall_s = time.monotonic() - wall0
+        thread.join(timeout=5.0)
+    finally:
+        peer.close()
+        bridge.close()
+    assert world.t_s == pytest.approx(0.5)
+    assert world.t_s <= 2.0 * wall_s + 0.02
+    assert bridge.stats.paced_s > 0.0

@@ -328,6 +328,7 @@ def test_parameter_file_matches_the_mapping():
     assert params["CA_SV_CS0_TRQ_R"] < 0 < params["CA_SV_CS1_TRQ_R"]  # + roll raises the right elevon
     assert params["FW_AIRSPD_TRIM"] == pytest.approx(15.8) and 50 <= params["NAV_LOITER_RAD"] <= 80
     assert params["FW_LAUN_DETCN_ON"] == 0 and params["BAT1_N_CELLS"] == 3
+    assert params["SIM_BAT_ENABLE"] == 0  # our BATTERY_STATUS is SITL's only battery
 
 
 def test_serial_spec_and_a_missing_board_are_clear_errors(tmp_path):
@@ -410,8 +411,11 @@ def test_same_seed_same_sensor_stream_byte_for_byte():
     assert a == b and a != c
 
 
-def test_px4_restart_resets_the_world_and_lockstep_resumes():
+def test_px4_restart_resets_the_world_and_lockstep_resumes(tmp_path):
+    from cosim.app.hil import TrackLog
+
     world, bridge = make_bridge()
+    track = TrackLog(tmp_path / "track.csv")
     trim = world.trim
     first = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 1.0), 100)  # leaves after 100 frames
     second = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: 0.5), 10_000)
@@ -425,16 +429,29 @@ def test_px4_restart_resets_the_world_and_lockstep_resumes():
     t = threading.Thread(target=relay, daemon=True)
     t.start()
     try:
-        bridge.serve(max_frames=250, connect_timeout_s=10.0, reconnect=True)
+        bridge.serve(max_frames=250, connect_timeout_s=10.0, reconnect=True,
+                     on_frame=lambda w: track(w, bridge.demand))
     finally:
         t.join(timeout=10.0)
         second.close()
         bridge.link.close()
+        track.close()
     assert bridge.stats.restarts == 1 and world.resets == 1
     assert second.sensors[0].time_usec == 4000  # the new PX4 starts from a fresh clock
     t2 = np.array([s.time_usec for s in second.sensors])
     assert np.all(np.diff(t2) == 4000)
     assert world.state.east_m == pytest.approx(world.start.east_m + 15.8 * world.t_s, rel=0.1)
+    # the track log goes on from the new PX4's clock: rows every 0.1 s from its first frame,
+    # marked as the second segment, each segment with its own frames
+    rows = [line.split(",") for line in (tmp_path / "track.csv").read_text().splitlines()[1:]]
+    t_first = [float(r[0]) for r in rows if r[-1] == "0"]
+    t_second = [float(r[0]) for r in rows if r[-1] == "1"]
+    assert t_first[0] == t_second[0] == pytest.approx(0.004)
+    assert len(t_second) == math.floor(world.t_s / 0.1 + 1e-9) + 1 and np.all(np.diff(t_second) > 0)
+    assert [s.rows for s in track.segments] == [len(t_first), len(t_second)]
+    seg0, seg1 = world.past_segments[0], world.segment()
+    assert seg0.frames + seg1.frames == bridge.stats.frames and seg1.sim_time_s == pytest.approx(world.t_s)
+    assert seg0.energy_wh > 0 and world.battery.consumed_wh == seg1.energy_wh  # a fresh pack for the new run
 
 
 @pytest.mark.parametrize("busy_poll_s", [0.0, 0.002])
@@ -463,3 +480,97 @@ def test_wait_readable_polls_then_sleeps(busy_poll_s):
     finally:
         a.close()
         b.close()
+
+
+def test_pacing_holds_simulated_time_to_speed_times_wall_time():
+    """--speed 2 over real TCP: the simulated time flown never outruns twice the wall time
+    (a short run; a bound that pacing keeps, not a speed measurement)."""
+    import time
+
+    from cosim.bridges.pacing import Pacer
+
+    world, bridge = make_bridge(pacer=Pacer(2.0))
+    n = RATE  # 1 s of simulated time
+    peer = Px4Peer(bridge.link.port, attitude_hold(world.trim, lambda k: 0.5), n)
+    wall0 = time.monotonic()
+    run(bridge, peer, n)
+    wall_s = time.monotonic() - wall0
+    assert peer.error is None and bridge.stats.frames == n and world.t_s == pytest.approx(1.0)
+    assert world.t_s <= 2.0 * wall_s + 0.02
+    assert bridge.stats.paced_s > 0.0
+
+
+def _battery_listener():
+    """A UDP port standing in for PX4's MAVLink instance: what arrives, and the sender's address."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.2)
+    return s
+
+
+def test_battery_status_goes_to_px4s_mavlink_port_with_our_packs_values():
+    """Over UDP, as to PX4's MAVLink receiver: BATTERY_STATUS from PX4's own system id and the
+    battery component, once per second of simulated time, decoding (pymavlink, and summed the
+    way MavlinkReceiver::handle_message_battery_status does) to our pack at that frame."""
+    from cosim.bridges.links import UdpSender
+
+    port = _battery_listener()
+    sender = UdpSender("192.0.2.1", port.getsockname()[1])  # aimed at the peer's host on accept
+    world, bridge = make_bridge(battery_out=sender, battery_sysid=3)
+    sent_at = []  # our pack when each message went out
+
+    def on_frame(w):
+        if bridge.stats.battery > len(sent_at):
+            sent_at.append((w.t_s, w.battery.mavlink_values(), w.battery.voltage_v, w.battery.current_a,
+                            w.battery.consumed_mah, w.battery.remaining_pct))
+    n = int(2.5 * RATE)
+    peer = Px4Peer(bridge.link.port, attitude_hold(world.trim, lambda k: 1.0), n)
+    peer.start()
+    try:
+        bridge.serve(max_frames=n, connect_timeout_s=5.0, on_frame=on_frame)
+    finally:
+        peer.join(timeout=5.0)
+        peer.close()
+        bridge.link.close()
+    rx, got = common.MAVLink(None), []
+    try:
+        while True:
+            data, addr = port.recvfrom(65536)
+            port.sendto(b"\xfd" + bytes(20), addr)  # PX4 streams to its partner: the bridge drops it
+            got += rx.parse_buffer(data) or []
+    except socket.timeout:
+        pass
+    sender.close()
+    port.close()
+    assert sender.host == "127.0.0.1"  # where PX4 connected from
+    assert [t for t, *_ in sent_at] == pytest.approx([0.004, 1.0, 2.0]) and bridge.stats.battery == 3
+    assert [m.get_type() for m in got] == ["BATTERY_STATUS"] * 3
+    for m, (t, r, volt, amp, mah, pct) in zip(got, sent_at):
+        assert (m.get_srcSystem(), m.get_srcComponent()) == (3, common.MAV_COMP_ID_BATTERY)
+        assert list(m.voltages) == list(r.cell_voltages_mv) and m.current_battery == r.current_battery_ca
+        assert (m.current_consumed, m.battery_remaining) == (r.current_consumed_mah, r.battery_remaining_pct)
+        cells = [v for v in m.voltages if v < 65535]
+        assert len(cells) == 3 and sum(cells) / 1000.0 == pytest.approx(volt, abs=0.002)
+        assert m.current_battery / 100.0 == pytest.approx(amp, abs=0.006)
+        assert m.current_consumed == round(mah) and m.battery_remaining == round(pct)
+    assert got[-1].current_battery > 100 and got[-1].current_consumed > 0  # full throttle draws
+
+
+def test_cosim_hil_px4_battery_port_and_speed_options(tmp_path):
+    from cosim.app.cli import build_parser
+    from cosim.app.hil import build_bridge
+
+    sc = load_scenario(SCENARIO, CALM)
+    for extra, port in (([], 14280), (["--instance", "2"], 14282), (["--battery-port", "15000"], 15000),
+                        (["--battery-port", "0"], None)):
+        args = build_parser().parse_args(["hil", "px4", SCENARIO, "--port", "0", "--speed", "1.5", *extra])
+        bridge = build_bridge(args, sc, world_from_scenario(sc, airborne=True))
+        try:
+            assert (bridge.battery_out.port if bridge.battery_out else None) == port
+            assert bridge.pacer.speed == 1.5
+            if port is not None:
+                assert bridge.bat_mav.srcSystem == 1 + args.instance  # PX4 SITL's MAV_SYS_ID
+        finally:
+            bridge.link.close()
+            if bridge.battery_out is not None:
+                bridge.battery_out.close()

@@ -50,9 +50,10 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"cosim {args.command}: error: {exc}", file=sys.stderr)
         return UserError.exit_code
-    except KeyboardInterrupt:
-        print(f"cosim {args.command}: interrupted; logs written so far are kept", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C; a command may raise a subclass for SIGTERM (cosim hil)
+        what = getattr(exc, "message", "interrupted")
+        print(f"cosim {args.command}: {what}; logs written so far are kept", file=sys.stderr)
+        return getattr(exc, "exit_code", 130)
 
 
 if __name__ == "__main__":

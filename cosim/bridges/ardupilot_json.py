@@ -14,13 +14,26 @@ Protocol (libraries/SITL/SIM_JSON.cpp and examples/JSON/readme.md):
   SIM_JSON's parser finds keys with strstr() and reads vectors with
   sscanf("[%f, %f, %f]") right after `"key":` - so no space after the colon and
   "velocity" must come before "velocity_wind" in the text. We write exactly that.
+  The battery keys are in SIM_JSON.h's keytable ("battery"/"voltage", "current",
+  BAT_VOLT / BAT_AMP) in current ArduPilot; SITL then feeds them to its analog
+  battery monitor (BATT_MONITOR 4) in place of its own throttle-driven model.
+  Builds whose keytable lacks them ignore the keys.
 * Lock-step: ArduPilot waits for each answer. frame_count + 1 = next frame; a
   lower frame_count = SITL restarted -> we reset the world; the same
   frame_count again = a resend -> not stepped and not answered a second time.
+* SITL sends nothing before its SERIAL0 has a MAVLink client (tcp:0:wait by
+  default), so the first packet gets its own, longer wait (connect_timeout_s)
+  than the silence allowed once frames flow (idle_timeout_s).
+* ArduPilot paces itself at its --speedup (SIM_SPEEDUP, 1 = real time); a `Pacer`
+  (--speed) holds our answers too, an upper bound on top of it.
 
 Bad datagrams (wrong size or magic) are counted, logged and dropped; a valid
 frame whose mapped PWMs are unusable (0 = channel not driven, out of range)
-steps with throttle 0 and neutral surfaces. Numbers are checked finite before
+steps with throttle 0 and neutral surfaces; it is logged once per run of such
+frames (ArduPilot sends 0 for the first frames after boot), with the count when
+the PWM comes good. SITL's frame rate wobbles by 1 Hz while it settles (its
+adjust_frame_time), hundreds of times at start: each change is counted, and
+logged once the rate has held for a second. Numbers are checked finite before
 sending (strict JSON: no NaN/Infinity); a non-finite state means the physics
 diverged and raises `BridgeError`.
 """
@@ -37,6 +50,7 @@ from dataclasses import dataclass
 from cosim.bridges.errors import BridgeError
 from cosim.bridges.links import DEFAULT_BUSY_POLL_US, wait_readable
 from cosim.bridges.mapping import SAFE, ActuatorMapping
+from cosim.bridges.pacing import Pacer
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +139,7 @@ class JsonBridgeStats:
     bad_packets: int = 0  # wrong size or magic
     unsafe_frames: int = 0  # valid header, mapped PWM unusable -> SAFE demand
     rate_changes: int = 0
+    paced_s: float = 0.0  # wall time answers were held by --speed
     world_ns: int = 0  # time spent stepping the world (JSBSim + state building)
     total_ns: int = 0  # time from datagram in to answer out
     last_error: str = ""
@@ -135,12 +150,14 @@ class ArduPilotJsonBridge:
 
     world: a `HilWorld`; mapping: ActuatorMapping with input 'pwm'.
     Bind port 0 for an ephemeral port (tests); `port` then tells which.
+    pacer: a `Pacer` (--speed), or None to answer at once.
     """
 
     MAX_LOGGED_BAD = 20  # then only every 1000th, so a flood cannot drown the log
 
     def __init__(self, world, mapping: ActuatorMapping, host: str = "127.0.0.1", port: int = BASE_PORT,
-                 send_battery: bool = True, busy_poll_us: float = DEFAULT_BUSY_POLL_US):
+                 send_battery: bool = True, busy_poll_us: float = DEFAULT_BUSY_POLL_US,
+                 pacer: Pacer | None = None):
         if mapping.input != "pwm":
             raise ValueError(f"ArduPilot sends PWM; mapping {mapping.source} has input {mapping.input!r}")
         self.world = world
@@ -159,6 +176,11 @@ class ArduPilotJsonBridge:
         self.frame_rate_hz: int | None = None
         self.peer = None
         self.demand = SAFE  # what the last frame commanded (after the safety rules)
+        self.pacer = pacer if pacer is not None else Pacer(None)
+        self._rate_held = 0  # frames at the current rate in a row
+        self._rate_logged: int | None = None  # the last rate the log was told
+        self._unsafe_run = 0  # frames in a row with unusable PWM
+        self._unsafe_runs = 0  # such runs so far
 
     def close(self) -> None:
         self.sock.close()
@@ -194,21 +216,14 @@ class ArduPilotJsonBridge:
                             last, frame.frame_count)
                 self.stats.resets += 1
                 self.world.reset()
+                self.pacer.reset()
                 self.frame_rate_hz = None
             elif frame.frame_count > last + 1:
                 self.stats.missed += frame.frame_count - last - 1
         self.last_frame_count = frame.frame_count
-        if frame.frame_rate_hz != self.frame_rate_hz:
-            if self.frame_rate_hz is not None:
-                self.stats.rate_changes += 1
-                log.info("ArduPilot JSON bridge: frame rate %s -> %d Hz", self.frame_rate_hz, frame.frame_rate_hz)
-            self.frame_rate_hz = frame.frame_rate_hz
+        self._note_rate(frame.frame_rate_hz)
         demand = self.mapping.demand(frame.pwm_us)
-        if demand is None:
-            self.stats.unsafe_frames += 1
-            if self.stats.unsafe_frames <= self.MAX_LOGGED_BAD:
-                log.warning("ArduPilot JSON bridge: frame %d has unusable PWM on the mapped channels %s; "
-                            "throttle 0, surfaces neutral", frame.frame_count, frame.pwm_us[:self.mapping.max_channel])
+        self._note_pwm(frame, demand is not None)
         self.demand = demand or SAFE
         tw = time.perf_counter_ns()
         self.world.advance(frame.frame_rate_hz, self.demand)
@@ -219,24 +234,68 @@ class ArduPilotJsonBridge:
         self.stats.total_ns += time.perf_counter_ns() - t0
         return out
 
+    def _note_rate(self, rate_hz: int) -> None:
+        """Count each frame-rate change; log a rate once it has held for a second of frames."""
+        if rate_hz != self.frame_rate_hz:
+            if self.frame_rate_hz is not None:
+                self.stats.rate_changes += 1
+                log.debug("ArduPilot JSON bridge: frame rate %s -> %d Hz", self.frame_rate_hz, rate_hz)
+            self.frame_rate_hz = rate_hz
+            self._rate_held = 0
+        self._rate_held += 1
+        if self._rate_held == rate_hz and rate_hz != self._rate_logged:
+            log.info("ArduPilot JSON bridge: frame rate %d Hz (held 1 s; %d changes so far)", rate_hz,
+                     self.stats.rate_changes)
+            self._rate_logged = rate_hz
+
+    def _note_pwm(self, frame: ServoFrame, usable: bool) -> None:
+        """Count frames with unusable PWM; log the first of each run of them, and its end."""
+        if usable:
+            if self._unsafe_run and self._unsafe_runs <= self.MAX_LOGGED_BAD:
+                log.info("ArduPilot JSON bridge: PWM usable again from frame %d, after %d frame(s) flown with "
+                         "throttle 0 and neutral surfaces", frame.frame_count, self._unsafe_run)
+            self._unsafe_run = 0
+            return
+        self.stats.unsafe_frames += 1
+        self._unsafe_run += 1
+        if self._unsafe_run == 1:
+            self._unsafe_runs += 1
+            if self._unsafe_runs <= self.MAX_LOGGED_BAD:
+                log.warning("ArduPilot JSON bridge: frame %d has unusable PWM on the mapped channels %s "
+                            "(0 = output not driven yet, as after boot); throttle 0, surfaces neutral until it "
+                            "is usable", frame.frame_count, list(frame.pwm_us[:self.mapping.max_channel]))
+
     def serve(self, duration_s: float | None = None, idle_timeout_s: float = 10.0, max_frames: int | None = None,
-              on_frame=None) -> JsonBridgeStats:
+              on_frame=None, connect_timeout_s: float | None = None) -> JsonBridgeStats:
         """Answer frames until `duration_s` of physics time, `max_frames`, or a silent peer.
 
-        idle_timeout_s (wall clock, I/O only): no datagram for that long -> BridgeError
-        with a message saying what to check. on_frame(world) is called after each answer.
+        connect_timeout_s (wall clock, I/O only; default idle_timeout_s): no servo frame at
+        all for that long from the start -> BridgeError naming what SITL may be waiting for.
+        idle_timeout_s: once frames flow, no datagram for that long -> BridgeError.
+        on_frame(world) is called after each answer.
         """
         self.sock.setblocking(False)
+        connect_s = idle_timeout_s if connect_timeout_s is None else connect_timeout_s
+        connect_deadline = time.monotonic() + connect_s
         while True:
             if duration_s is not None and self.world.t_s >= duration_s:
                 break
             if max_frames is not None and self.stats.frames >= max_frames:
                 break
-            if not wait_readable(self.sock, idle_timeout_s, self.busy_poll_s):
-                who = f"ArduPilot at {self.peer[0]}:{self.peer[1]}" if self.peer else "no ArduPilot SITL"
+            connecting = self.last_frame_count is None
+            wait_s = connect_deadline - time.monotonic() if connecting else idle_timeout_s
+            if not wait_readable(self.sock, wait_s, self.busy_poll_s):
+                if connecting:
+                    raise BridgeError(
+                        f"no servo packet from ArduPilot SITL on UDP port {self.port} within {connect_s:g} s "
+                        f"(--connect-timeout); is SITL running with --model JSON:<this host> and the right "
+                        f"--instance? SITL sends nothing until a MAVLink client connects to its SERIAL0 "
+                        f"(tcp:0:wait by default): start it with --serial0 tcp:0, or connect MAVProxy or "
+                        f"--mission to its TCP port 5760 + 10 * instance")
+                who = f"ArduPilot at {self.peer[0]}:{self.peer[1]}" if self.peer else "ArduPilot SITL"
                 raise BridgeError(
                     f"{who}: no servo packet on UDP port {self.port} for {idle_timeout_s:g} s "
-                    f"(after {self.stats.frames} frames); is SITL running with --model JSON:<this host> "
+                    f"(after {self.stats.frames} frames); is SITL still running with --model JSON:<this host> "
                     f"and the right --instance?")
             try:
                 data, addr = self.sock.recvfrom(4096)
@@ -246,6 +305,8 @@ class ArduPilotJsonBridge:
             if out is None:
                 continue
             self.peer = addr
+            self.pacer.pace(self.world.t_s)  # --speed: ArduPilot waits for this answer, so it waits too
+            self.stats.paced_s = self.pacer.slept_s
             t0 = time.perf_counter_ns()
             self.sock.sendto(out, addr)
             self.stats.total_ns += time.perf_counter_ns() - t0  # the send is our cost too

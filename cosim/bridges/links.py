@@ -1,4 +1,5 @@
-"""Byte links for the PX4 bridge: a TCP server (PX4 SITL connects to us) and a serial port (HITL).
+"""Byte links for the PX4 bridge: a TCP server (PX4 SITL connects to us), a serial port (HITL),
+and a UDP sender (our battery to one of PX4 SITL's MAVLink ports).
 
 PX4 SITL's simulator_mavlink module is the TCP *client* (`simulator_mavlink start -c
 4560+i`, retrying every 0.5 ms), so the simulator listens. On a real board with
@@ -17,6 +18,9 @@ import time
 from cosim.bridges.errors import BridgeError, PeerClosed
 
 PX4_BASE_PORT = 4560
+# PX4 SITL's "onboard link to camera" MAVLink instance listens on UDP 14280 + instance
+# (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink); nothing of ours uses it otherwise.
+PX4_BATTERY_BASE_PORT = 14280
 DEFAULT_BUSY_POLL_US = 1000
 
 
@@ -155,3 +159,40 @@ class SerialLink:
 
     def close(self) -> None:
         self.port.close()
+
+
+class UdpSender:
+    """Datagrams to one UDP address; whatever comes back is read and dropped.
+
+    Our BATTERY_STATUS goes this way to a MAVLink instance of PX4 SITL. That instance
+    takes the first local sender as its partner and streams to it, so the replies are
+    drained on every send (non-blocking) rather than left to fill the socket buffer.
+    """
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, int(port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.dropped = 0  # datagrams PX4 sent back
+
+    def describe(self) -> str:
+        return f"UDP {self.host}:{self.port}"
+
+    def aim(self, host: str) -> None:
+        """Send to `host` from now on (the address PX4 connected from)."""
+        self.host = host
+
+    def send(self, data: bytes) -> None:
+        """One datagram; raises OSError if the kernel refuses it (the caller counts it)."""
+        while True:
+            try:
+                self.sock.recv(65536)
+                self.dropped += 1
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # an ICMP error reported on the socket: nothing to read
+                break
+        self.sock.sendto(data, (self.host, self.port))
+
+    def close(self) -> None:
+        self.sock.close()

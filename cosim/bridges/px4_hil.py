@@ -23,6 +23,20 @@ the px4-jsbsim-bridge's mavlink_interface.cpp):
   (PX4 booting) and in HITL (a real board runs in real time) sensor frames are
   paced at real time instead.
 
+* Battery: SimulatorMavlink::handle_message (the simulator link) takes no battery
+  message - HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION, RC_CHANNELS, ODOMETRY and a
+  few others only - and PX4 SITL runs its own battery_simulator. PX4's MAVLink
+  module does take BATTERY_STATUS (MavlinkReceiver::handle_message_battery_status,
+  src/modules/mavlink/mavlink_receiver.cpp) from its own system id and another
+  component, and publishes it as battery_status. So, given `battery_out`, the bridge
+  sends our pack's BATTERY_STATUS (cell voltages, current, mAh consumed, % left) at
+  battery_rate_hz of simulated time from system `battery_sysid`, component
+  MAV_COMP_ID_BATTERY: in SITL over UDP to one of PX4's MAVLink ports, in HITL over
+  the board's serial link (a MAVLink instance there). PX4 must stop its own battery
+  (SIM_BAT_ENABLE 0, read at boot, or BAT1_SOURCE 1 "External"; docs/hil.md).
+* Pacing (`pacer`): lock-step runs as fast as PX4 answers; a `Pacer` with a speed
+  holds each frame until simulated time is no more than speed x wall time.
+
 Bad input: HIL_ACTUATOR_CONTROLS with a non-finite mapped control is counted,
 logged and answered with throttle 0 / neutral surfaces for that frame; MAVLink
 frames that fail CRC are counted (pymavlink robust parsing) and ignored.
@@ -39,6 +53,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from cosim.bridges.errors import BridgeError, PeerClosed
 from cosim.bridges.mapping import SAFE, ActuatorMapping, Demand
+from cosim.bridges.pacing import Pacer
 from cosim.bridges.sensors import SensorSuite, quaternion_from_euler
 
 log = logging.getLogger(__name__)
@@ -49,6 +64,7 @@ LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS.flags bit 0
 # SYSTEM_TIME needs a Unix time; we never read the wall clock, so simulated time is
 # counted from this fixed instant (2025-01-01T00:00:00Z, the field model's epoch).
 UNIX_EPOCH_BASE_S = 1735689600
+BATTERY_RATE_HZ = 1.0  # BATTERY_STATUS per second of simulated time; PX4 calls a battery unhealthy after 5 s without
 
 
 def _clip_int(x: float, lo: int, hi: int) -> int:
@@ -67,6 +83,9 @@ class Px4BridgeStats:
     ground_truth: int = 0
     commands_acked: int = 0
     restarts: int = 0  # PX4 reconnected (SITL restarted): the world was reset
+    battery: int = 0  # BATTERY_STATUS sent to PX4's MAVLink port
+    battery_errors: int = 0  # ... that the kernel refused (PX4's port not there)
+    paced_s: float = 0.0  # wall time frames were held by --speed
     armed: bool = False
     world_ns: int = 0  # stepping the world (JSBSim + state building)
     total_ns: int = 0  # our work per frame: world + sensors + encode + send + parse (not the wait)
@@ -79,6 +98,9 @@ class Px4HilBridge:
     world: HilWorld; mapping: ActuatorMapping (input 'normalized');
     sensors: SensorSuite; rate_hz: HIL_SENSOR frames per second of simulated time.
     lockstep: True for SITL (TCP); False for HITL (the board runs on its own clock).
+    battery_out: where our BATTERY_STATUS goes (an object with send(bytes), e.g. a
+    `UdpSender` to PX4's MAVLink port or the serial link itself), or None.
+    pacer: a `Pacer` (--speed), or None for free-running lock-step.
     clock / sleep: wall-clock functions for real-time pacing only (injectable for tests).
     """
 
@@ -86,7 +108,9 @@ class Px4HilBridge:
 
     def __init__(self, world, mapping: ActuatorMapping, sensors: SensorSuite, link, rate_hz: int = 250,
                  gps_rate_hz: float | None = None, ground_truth_hz: float = 0.0, lockstep: bool = True,
-                 timeout_s: float = 5.0, sysid: int = 1, compid: int = 51, clock=time.monotonic, sleep=time.sleep):
+                 timeout_s: float = 5.0, sysid: int = 1, compid: int = 51, battery_out=None,
+                 battery_rate_hz: float = BATTERY_RATE_HZ, battery_sysid: int = 1, pacer: Pacer | None = None,
+                 clock=time.monotonic, sleep=time.sleep):
         if mapping.input != "normalized":
             raise ValueError(f"PX4 sends normalised controls; mapping {mapping.source} has input {mapping.input!r}")
         self.world = world
@@ -100,6 +124,11 @@ class Px4HilBridge:
         self.timeout_s = timeout_s
         self.clock, self.sleep = clock, sleep
         self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        # PX4's receiver takes BATTERY_STATUS only from its own system id and another component.
+        self.battery_out = battery_out
+        self.battery_period_s = 1.0 / battery_rate_hz
+        self.bat_mav = mavlink2.MAVLink(None, srcSystem=battery_sysid, srcComponent=mavlink2.MAV_COMP_ID_BATTERY)
+        self.pacer = pacer if pacer is not None else Pacer(None)
         self.rx = mavlink2.MAVLink(None)
         self.rx.robust_parsing = True
         self.stats = Px4BridgeStats()
@@ -109,6 +138,7 @@ class Px4HilBridge:
         self._next_gps_s = 0.0
         self._next_truth_s = 0.0
         self._next_1hz_s = 0.0
+        self._next_battery_s = 0.0
         self._pace_t0 = None
 
     # --- wire ---------------------------------------------------------------------------------
@@ -158,6 +188,34 @@ class Px4HilBridge:
             int(round(st.alt_m * 1000)), _clip_int(vn * 100, -32767, 32767), _clip_int(ve * 100, -32767, 32767),
             _clip_int(vd * 100, -32767, 32767), _clip_int(ias * 100, 0, 65535), _clip_int(st.airspeed_mps * 100, 0, 65535),
             _clip_int(ax, -32767, 32767), _clip_int(ay, -32767, 32767), _clip_int(az, -32767, 32767))
+
+    def battery_message(self):
+        """Our pack as BATTERY_STATUS (None on an ideal supply), in PX4's reading of it: the cell
+        voltages add up to the pack voltage, current cA, consumed mAh, remaining %."""
+        b = self.world.battery
+        if b is None:
+            return None
+        r = b.mavlink_values()
+        return self.bat_mav.battery_status_encode(
+            0, mavlink2.MAV_BATTERY_FUNCTION_ALL, mavlink2.MAV_BATTERY_TYPE_LIPO, r.temperature_cdegc,
+            list(r.cell_voltages_mv), r.current_battery_ca, r.current_consumed_mah, r.energy_consumed_hj,
+            r.battery_remaining_pct)
+
+    def _send_battery(self, t_s: float) -> None:
+        if self.battery_out is None or t_s + 1e-9 < self._next_battery_s:
+            return
+        while self._next_battery_s <= t_s + 1e-9:
+            self._next_battery_s += self.battery_period_s
+        msg = self.battery_message()
+        if msg is None:
+            return
+        try:
+            self.battery_out.send(msg.pack(self.bat_mav))
+            self.stats.battery += 1
+        except OSError as exc:  # best effort: PX4 flies on without it, on its own battery reading
+            self.stats.battery_errors += 1
+            if self.stats.battery_errors == 1:
+                log.warning("PX4 bridge: cannot send BATTERY_STATUS to %s: %s", self.battery_out.describe(), exc)
 
     def _handle(self, msg, waiting_for_us: int) -> bool:
         """Process one incoming message; True if it is the controls answer for `waiting_for_us`."""
@@ -220,9 +278,13 @@ class Px4HilBridge:
         t_s = self.world.t_s
         t_us = int(round(t_s * 1e6))
         out = b"".join(m.pack(self.mav) for m in self.sensor_messages(t_s))
-        self.link.send(out)
-        self.stats.frames += 1
         busy = time.perf_counter_ns() - t0
+        self.pacer.pace(t_s)  # --speed: hold the frame until the wall clock allows it
+        t0 = time.perf_counter_ns()
+        self.link.send(out)
+        self._send_battery(t_s)
+        self.stats.frames += 1
+        busy += time.perf_counter_ns() - t0
         tw = time.perf_counter_ns()
         if self.lockstep and self._got_controls:
             deadline = self.clock() + self.timeout_s
@@ -244,6 +306,7 @@ class Px4HilBridge:
                     break  # in SITL, lock-step takes over from the first answer on
         self.stats.wait_ns += time.perf_counter_ns() - tw
         self.stats.total_ns += busy
+        self.stats.paced_s = self.pacer.slept_s
 
     def _restart(self) -> None:
         """A new PX4 is coming: the world and our bookkeeping go back to the start."""
@@ -251,11 +314,19 @@ class Px4HilBridge:
         self.demand = SAFE
         self._got_controls = False
         self._last_controls_t_us = -1
-        self._next_gps_s = self._next_truth_s = self._next_1hz_s = 0.0
+        self._next_gps_s = self._next_truth_s = self._next_1hz_s = self._next_battery_s = 0.0
         self._pace_t0 = None
+        self.pacer.reset()
         self.rx = mavlink2.MAVLink(None)
         self.rx.robust_parsing = True
         self.stats.restarts += 1
+
+    def _accept(self, timeout_s: float) -> None:
+        self.link.accept(timeout_s)
+        aim = getattr(self.battery_out, "aim", None)
+        peer = getattr(self.link, "peer", None)
+        if aim is not None and isinstance(peer, tuple):  # the battery goes to the host PX4 connected from
+            aim(peer[0])
 
     def serve(self, duration_s: float | None = None, max_frames: int | None = None, connect_timeout_s: float = 60.0,
               on_frame=None, reconnect: bool = False) -> Px4BridgeStats:
@@ -264,7 +335,7 @@ class Px4HilBridge:
         reconnect: when PX4 closes the connection (SITL stopped or restarted), reset the
         world and wait up to connect_timeout_s for the next PX4 instead of ending.
         """
-        self.link.accept(connect_timeout_s)
+        self._accept(connect_timeout_s)
         while True:
             if duration_s is not None and self.world.t_s >= duration_s:
                 break
@@ -277,7 +348,7 @@ class Px4HilBridge:
                     raise
                 log.warning("PX4 bridge: %s; resetting the world and waiting for PX4 to reconnect", exc)
                 self._restart()
-                self.link.accept(connect_timeout_s)
+                self._accept(connect_timeout_s)
                 continue
             if on_frame is not None:
                 on_frame(self.world)

@@ -120,12 +120,33 @@ def rest_state(origin: GeoOrigin, east_m: float, north_m: float, heading_deg: fl
     return rail_state(origin, east_m, north_m, up_m, heading_deg, t_s)
 
 
+@dataclass(frozen=True)
+class SegmentRecord:
+    """One autopilot run between restarts (a segment), as the world stood at its end.
+
+    sim_time_s: the segment's simulated time (its clock starts at 0); frames: bridge frames
+    stepped; launched: the aircraft left the rail (or started airborne); energy_wh: delivered
+    by this segment's pack (None on an ideal supply); remaining_pct: left in it.
+    """
+
+    index: int
+    sim_time_s: float
+    frames: int
+    launched: bool
+    energy_wh: float | None
+    remaining_pct: float | None
+    final_enu_m: tuple[float, float, float]
+
+
 class HilWorld:
     """Airframe + battery advanced on a bridge clock. Thin state; the physics lives in cosim.sim.
 
     airframe: a `cosim.sim.flight.airframe.Airframe` with its wind already set (the wind persists
     across resets); make_battery: a callable returning a fresh `cosim.sim.flight.battery.Battery`
     (called at start and on every reset), or None to fly on an ideal supply.
+
+    Each reset (the autopilot restarted) ends a segment: `past_segments` keeps a
+    `SegmentRecord` of each one ended, `segment()` describes the current one.
     """
 
     def __init__(self, origin: GeoOrigin, airframe, start: StartSpec, make_battery=None):
@@ -137,6 +158,7 @@ class HilWorld:
         self.rate_hz = int(airframe.RATE_HZ)
         self.resets = 0
         self.launches = 0
+        self.past_segments: list[SegmentRecord] = []
         self._reset_clock()
 
     # --- clock and life cycle --------------------------------------------------------------
@@ -146,10 +168,11 @@ class HilWorld:
         if self.battery is not None:
             self.airframe.set_supply_voltage(self.battery.voltage_v)
         self.t_s = 0.0
-        self._seg_t0 = 0.0  # time at the start of the current constant-rate segment
-        self._seg_frames = 0
-        self._seg_rate = 0
-        self._steps_before = 0  # airframe steps completed before this segment
+        self.frames = 0  # frames advanced in this segment
+        self._rate_t0 = 0.0  # time at the start of the current stretch of constant frame rate
+        self._rate_frames = 0
+        self._rate = 0
+        self._steps_before = 0  # airframe steps completed before this stretch
         self._steps = 0  # airframe steps since launch (launch happened at _launch_t_s)
         self._launch_t_s = 0.0
         self.airborne = False
@@ -164,9 +187,19 @@ class HilWorld:
             self._state = rest_state(self.origin, s.east_m, s.north_m, s.heading_deg, 0.0, up_m=s.launch_up_m)
 
     def reset(self) -> None:
-        """Back to the initial conditions (the autopilot restarted: SITL's frame_count went back)."""
+        """Back to the initial conditions (the autopilot restarted: SITL's frame_count went back).
+        The segment that ends is kept in `past_segments`."""
+        self.past_segments.append(self.segment())
         self.resets += 1
         self._reset_clock()
+
+    def segment(self) -> SegmentRecord:
+        """The current segment as it stands."""
+        b, st = self.battery, self._state
+        return SegmentRecord(
+            index=self.resets, sim_time_s=self.t_s, frames=self.frames, launched=self.airborne,
+            energy_wh=None if b is None else b.consumed_wh, remaining_pct=None if b is None else b.remaining_pct,
+            final_enu_m=(st.east_m, st.north_m, st.up_m))
 
     @property
     def on_rail(self) -> bool:
@@ -235,10 +268,11 @@ class HilWorld:
         rate = int(frame_rate_hz)
         if rate <= 0:
             raise ValueError(f"frame rate must be positive, got {frame_rate_hz}")
-        if rate != self._seg_rate:  # a new constant-rate segment (SIM_RATE_HZ changed)
-            self._seg_t0, self._seg_frames, self._seg_rate = self.t_s, 0, rate
-        self._seg_frames += 1
-        self.t_s = self._seg_t0 + self._seg_frames / rate
+        if rate != self._rate:  # a new stretch of constant frame rate (SIM_RATE_HZ changed)
+            self._rate_t0, self._rate_frames, self._rate = self.t_s, 0, rate
+        self._rate_frames += 1
+        self.frames += 1
+        self.t_s = self._rate_t0 + self._rate_frames / rate
         d = demand or SAFE
         if not self.airborne:
             # Once fired, a catapult runs its stroke whatever the throttle does.
@@ -254,7 +288,7 @@ class HilWorld:
             # instant, so this frame already carries what it flew since then.
             self._release()
         # Integer step count since launch: floor((t - t_launch) * 120) with a tolerance for
-        # the float sum t_seg0 + k/rate (errors ~1e-12 s, far below a 1/120 s step).
+        # the float sum t_rate0 + k/rate (errors ~1e-12 s, far below a 1/120 s step).
         due = math.floor((self.t_s - self._launch_t_s) * self.rate_hz + 1e-6)
         n = due - self._steps
         if n > 0:
