@@ -55,6 +55,8 @@ PX4_TYPES = {
     "NAV_LOITER_RAD": "float", "NAV_ACC_RAD": "float", "RTL_RETURN_ALT": "float", "MIS_TKO_LAND_REQ": "int32",
     # src/modules/commander/commander_params.c
     "NAV_DLL_ACT": "int32", "COM_ARM_WO_GPS": "int32",
+    # src/modules/simulation/battery_simulator/battery_simulator_params.c (SITL builds only)
+    "SIM_BAT_ENABLE": "int32",
     # src/modules/ekf2/module.yaml
     "EKF2_HGT_REF": "int32",
     # src/lib/battery/module.yaml (BAT${i}_*)
@@ -73,7 +75,8 @@ AIRFRAME_1030 = {
 # Airframe 3000 (init.d/airframes/3000_generic_wing) on a board: rc.fw_defaults plus its own elevons.
 AIRFRAME_3000 = {"MIS_TKO_LAND_REQ": 2, "CA_SV_CS_COUNT": 2, "CA_SV_CS0_TYPE": 5, "CA_SV_CS1_TYPE": 6}
 
-SITL_ONLY = {f"PWM_MAIN_FUNC{i}" for i in range(4, 10)}  # undo 1030's own plane on channels 4-9
+# Undo 1030's own plane on channels 4-9; our BATTERY_STATUS replaces SITL's simulated battery.
+SITL_ONLY = {f"PWM_MAIN_FUNC{i}" for i in range(4, 10)} | {"SIM_BAT_ENABLE"}
 HITL_ONLY = {"SYS_AUTOSTART", "SYS_HITL", "HIL_ACT_FUNC1", "HIL_ACT_FUNC2", "HIL_ACT_FUNC3"}
 
 # Output function numbers (src/lib/mixer_module/output_functions.yaml) and CA_SV_CS${i}_TYPE values.
