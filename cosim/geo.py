@@ -50,6 +50,18 @@ def ecef_to_geodetic(x, y, z):
     return np.degrees(lat), np.degrees(lon), alt
 
 
+_MEAN_EARTH_RADIUS_M = 6371008.8
+
+
+def great_circle_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Distance over the ground between two points (haversine on the mean sphere), m.
+    For telling a user how far apart two places are, not for the local frame."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dp, dl = p2 - p1, math.radians(lon2_deg - lon1_deg)
+    h = math.sin(dp / 2.0) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2.0) ** 2
+    return 2.0 * _MEAN_EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(h)))
+
+
 @dataclass(frozen=True)
 class GeoOrigin:
     """Origin of the local ENU frame: the area's south-west corner, on the ground."""

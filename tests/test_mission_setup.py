@@ -58,11 +58,18 @@ class FakePlane:
         self.counts: list[float] = []          # vehicle time of each MISSION_COUNT received
         self.uploads: list[list] = []          # each accepted mission's MISSION_ITEM_INTs
         self.commands: list[int] = []          # MAV_CMD of each COMMAND_LONG received
+        self.command_msgs: list = []           # each COMMAND_LONG received
+        self.heartbeats: list[float] = []      # vehicle time of each companion HEARTBEAT received
+        self.boot_at = 0.0                     # clock reading of the last boot (reboot() sets it)
         self._items: list | None = None
         self._count = 0
 
     def write(self, buf) -> None:  # pymavlink's output file
         self.end.write(bytes(buf))
+
+    def now(self) -> float:
+        """Seconds since this vehicle booted (its time_boot_ms)."""
+        return self.clock() - self.boot_at
 
     def booting(self, t_s: float) -> bool:
         return t_s < self.boot_s
@@ -76,7 +83,7 @@ class FakePlane:
                                                     int(round(alt * 1000)), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0))
 
     def tick(self) -> None:
-        t = self.clock()
+        t = self.now()
         for msg in self.mav.parse_buffer(self.end.read()) or ():
             self.handle(msg, t)
         if self.home_set(t) and not self.home_sent:
@@ -104,8 +111,11 @@ class FakePlane:
     def handle(self, msg, t: float) -> None:
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_ONBOARD_CONTROLLER:
+            self.heartbeats.append(t)
         if kind == "COMMAND_LONG":
             self.commands.append(msg.command)
+            self.command_msgs.append(msg)
             if msg.command == mavlink2.MAV_CMD_DO_SET_MODE:
                 self.mode = int(msg.param2)
             self.mav.send(self.mav.command_ack_encode(msg.command, mavlink2.MAV_RESULT_ACCEPTED, 0, 0, *src))
@@ -151,10 +161,11 @@ def config(tmp_path_factory):
 class Rig:
     """FakePlane + the real Link and Mission on one memory pipe, stepped TICK_S at a time."""
 
-    def __init__(self, config, *, early_home=False, **plane_kw):
+    def __init__(self, config, *, early_home=False, plane_cls=None, rate=1.0, **plane_kw):
         self.t = 0.0
         onboard, vehicle = memory_pipe(lambda: self.t)
-        self.plane = FakePlane(vehicle, lambda: self.t, **plane_kw)
+        # rate: the vehicle's clock runs this many times faster than the link's (a simulation in real time x rate)
+        self.plane = (plane_cls or FakePlane)(vehicle, lambda: rate * self.t, **plane_kw)
         if early_home:
             self.plane.home_sent = True
             self.plane.send_home()  # before any HEARTBEAT

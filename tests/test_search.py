@@ -11,6 +11,7 @@ import socket
 import threading
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.app.cli import main as cli_main
 from cosim.errors import UserError
@@ -60,6 +61,30 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["terminated"] == summary["terminated"]
     assert summary["telemetry_impossible"] == {}  # our simulated ArduPlane reports a possible battery
     assert (tmp_path / "out" / "flight.tlog").stat().st_size > 10_000
+    # The truth of a sim: sniffer is known: errors as in cosim run, on mission time.
+    assert dev["error_m"] is not None and 0.0 <= dev["error_m"] < 1000.0 and dev["true_enu_m"]
+    t0 = summary["mission_start_vehicle_s"]
+    assert t0 is not None and t0 > 0.0
+    evt = summary["error_vs_time"]
+    assert evt[0][0] == 0.0 and evt[-1][0] <= summary["sim_time_s"] - t0 + 1e-6
+    assert dev["error_vs_time"] == evt
+    assert dev["time_to_fix_s"] is None or 0.0 <= dev["time_to_fix_s"] <= evt[-1][0] + 10.0
+    assert summary["energy"]["source"] == "scenario battery" and summary["energy"]["capacity_wh"] == 24.0
+    # The scenario airspeed was commanded, in real bytes.
+    assert summary["airspeed_command"] == "accepted"
+    speeds = [m for m in tlog_messages(tmp_path / "out" / "flight.tlog")
+              if m.get_type() == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_DO_CHANGE_SPEED]
+    assert speeds and all(m.param2 == pytest.approx(scenario.flight.airspeed_mps) for m in speeds)
+
+
+def tlog_messages(path):
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    while (msg := log.recv_match()) is not None:
+        out.append(msg)
+    return out
 
 
 def test_a_vehicle_that_never_answers_is_a_clear_error(tmp_path):

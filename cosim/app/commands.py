@@ -145,5 +145,7 @@ def search_main(args) -> int:
     scenario = load_scenario(path, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
     summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall)
+    if summary["terminated"] == "home_far":  # the vehicle and the scenario are not at one place: the user's to fix
+        raise UserError(f"{summary['failures'][-1]} ({out / 'summary.json'} written)")
     print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))
     return 0

@@ -116,7 +116,7 @@ class HilMission:
             self.frames.record(world)
 
     def _run(self) -> None:
-        from cosim.cosim import mission_config
+        from cosim.app.search import search_config
         from cosim.errors import UserError
         from cosim.onboard.mavlink.link import Link
         from cosim.onboard.mission import Mission
@@ -138,7 +138,7 @@ class HilMission:
             self.frames.link = link
             link.wait_vehicle(self.connect_timeout_s)
             rng = np.random.default_rng(seed_streams(self.scenario.seed)["onboard"])
-            self.mission = Mission(link, self.frames, mission_config(self.scenario), logs, rng, report=say)
+            self.mission = Mission(link, self.frames, search_config(self.scenario), logs, rng, report=say)
             while not self.mission.finished and not self._stop.is_set():
                 self.mission.tick()
                 time.sleep(POLL_PERIOD_S)
@@ -153,24 +153,25 @@ class HilMission:
                     closer.close()
 
     def stop(self) -> dict:
+        from cosim.app.search import device_summaries, mission_status
+
         self._stop.set()
         self.thread.join(timeout=10.0)
         m = self.mission
         summary = {"connect": self.url, "error": self.error}
         if m is None:
             return summary
+        truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
+                 for em in self.frames.emitters]
+        devices, _ = device_summaries(m, self.scenario, truth)
         summary.update({
             "terminated": m.terminated or "stopped",  # stopped: the bridge's run ended first (see phase)
             "phase": m.phase,
             "vehicle_time_s": round(self.link.vehicle_time_s, 3) if self.link is not None else None,
             "clock_offset_s": None if self.frames is None or not math.isfinite(self.frames.offset_s)
             else round(self.frames.offset_s, 3),
-            "devices": [{"mac": mac, "estimate_enu_m": [round(e.east_m, 2), round(e.north_m, 2), 0.0],
-                         "n_measurements": e.n_measurements, "converged": e.converged,
-                         "n_frames": m.frames_kept.get(mac, 0)} for mac, e in m.planner.estimates.items()],
-            "true_devices": [{"mac": d.mac, "true_enu_m": [round(float(v), 2) for v in
-                                                           np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3]]}
-                             for d, em in zip(self.scenario.devices, self.frames.emitters)],
+            "devices": devices,  # with the truth: error_m, time_to_fix_s (mission time), error_vs_time
+            **mission_status(m),
             "telemetry_impossible": dict(sorted(self.link.impossible.items())) if self.link is not None else {},
             "failures": m.failures,
         })

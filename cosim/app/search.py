@@ -5,10 +5,19 @@ aircraft. Frames come from `pcap:FILE` (replayed on the vehicle's clock),
 `iface:NAME` (a live monitor-mode interface) or `sim:SCENARIO`: the scenario's
 phones and channel, heard at the position the vehicle *reports*, so a search can
 be flown against SITL or a vehicle with no radio at all.
+
+The mission commands the scenario's airspeed (`search_config`), says what it
+does on stderr as it happens (with a progress line every 30 s of vehicle time),
+and refuses a vehicle whose home is not at the scenario's area (termination
+home_far; the command exits with status 2). Times in summary.json are mission
+time - seconds since the scan started (`mission_start_vehicle_s`, on the
+autopilot's boot clock) - and with a `sim:` sniffer, whose truth is known, each
+device carries its error_m and time_to_fix_s as in `cosim run`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -23,7 +32,7 @@ from cosim.errors import UserError
 from cosim.onboard.radio.frame_sources import LiveFrames, ReplayFrames
 from cosim.frames import Frame
 from cosim.onboard.mavlink.link import Link
-from cosim.onboard.mission import Mission
+from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.radio.sniffer import open_source
 from cosim.onboard.mavlink.tlog import TlogWriter
@@ -76,6 +85,55 @@ def make_frame_source(spec: str, scenario: Scenario, link: Link):
     raise UserError(f"--sniffer {spec!r}: expected sim:SCENARIO, pcap:FILE or iface:NAME")
 
 
+def search_config(scenario: Scenario) -> MissionConfig:
+    """The mission's configuration against a vehicle that is not our lock-stepped one:
+    `cosim run`'s, with the scenario's airspeed commanded (DO_CHANGE_SPEED)."""
+    return dataclasses.replace(mission_config(scenario), command_airspeed=True)
+
+
+def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tuple[list[dict], list | None]:
+    """summary.json's devices, and the first device's error_vs_time, on mission time.
+
+    truth_enu: the scenario devices' true (east, north, up) m (a `sim:` sniffer), or None (unknown:
+    the devices estimated, without errors; error_vs_time None). Mission time is vehicle seconds
+    since the scan started (`mission.t_start_s`); a mission that never started has no fix times."""
+    t0 = mission.t_start_s
+    t_end = mission.t_end_search_s if mission.t_end_search_s is not None else mission.link.vehicle_time_s
+    ests = mission.planner.estimates
+    if truth_enu is None:
+        return [{"mac": mac, "estimate_enu_m": [round(e.east_m, 2), round(e.north_m, 2), 0.0],
+                 "n_measurements": e.n_measurements, "converged": e.converged,
+                 "n_frames": mission.frames_kept.get(mac, 0)} for mac, e in ests.items()], None
+    area_m = (scenario.area.width_m, scenario.area.height_m)
+    history = [] if t0 is None else [(t - t0, mac, e, n) for t, mac, e, n in mission.estimate_history]
+    devices = []
+    for spec, true in zip(scenario.devices, truth_enu):
+        est = ests.get(spec.mac)
+        fix_t = mission.first_fix_t_s.get(spec.mac)
+        evt = None if t0 is None else error_vs_time(history, spec.mac, true, area_m, t_end - t0)
+        devices.append({
+            "mac": spec.mac, "true_enu_m": [round(float(v), 2) for v in true],
+            "estimate_enu_m": None if est is None else [round(est.east_m, 2), round(est.north_m, 2), 0.0],
+            "error_m": None if est is None else round(math.hypot(est.east_m - true[0], est.north_m - true[1]), 2),
+            "time_to_fix_s": None if fix_t is None or t0 is None else round(fix_t - t0, 2),
+            "n_measurements": 0 if est is None else est.n_measurements,
+            "converged": None if est is None else est.converged,
+            "n_frames": mission.frames_kept.get(spec.mac, 0), "error_vs_time": evt})
+    return devices, devices[0]["error_vs_time"] if devices else None
+
+
+def mission_status(mission: Mission) -> dict:
+    """What summary.json says about how the mission met the vehicle (both `search` and `hil --mission`)."""
+    t0 = mission.t_start_s
+    return {
+        "mission_start_vehicle_s": None if t0 is None else round(t0, 3),
+        "airspeed_command": mission.airspeed_command,   # None: not sent; 'accepted' or the refusal
+        "rejection": mission.rejection, "reuploads": mission.reuploads, "vehicle_restarts": mission.link.restarts,
+        "energy": {"used_wh": round(mission.energy_used_wh, 4), "remaining_wh": round(mission.remaining_wh, 4),
+                   "source": mission.battery_source, "capacity_wh": round(mission.capacity_wh, 2)},
+    }
+
+
 def stderr_report(prefix: str) -> Callable[[str], None]:
     """A mission `report` that prints each line to stderr as it happens, after `prefix`."""
     def report(text: str) -> None:
@@ -104,7 +162,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
-        mission = Mission(link, frames, mission_config(scenario), logs,
+        mission = Mission(link, frames, search_config(scenario), logs,
                           np.random.default_rng(seed_streams(scenario.seed)["onboard"]), report=say)
         while not mission.finished:
             mission.tick()
@@ -117,25 +175,22 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         logs.close()
         tlog.close()
         transport.close()
+    truth = None
+    if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
+        truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
+                 for em in frames.emitters]
+    devices, evt = device_summaries(mission, scenario, truth)
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
         "terminated": mission.terminated or "stopped",  # stopped: --max-wall ended it first
-        "devices": [{"mac": mac, "estimate_enu_m": [round(e.east_m, 2), round(e.north_m, 2), 0.0],
-                     "n_measurements": e.n_measurements, "converged": e.converged,
-                     "n_frames": mission.frames_kept.get(mac, 0)} for mac, e in mission.planner.estimates.items()],
-        "energy": {"used_wh": round(mission.energy_used_wh, 4), "remaining_wh": round(mission.remaining_wh, 4)},
+        "devices": devices,
+        **mission_status(mission),
         "mavlink": {"sent": link.sent, "received": link.received},
         "telemetry_impossible": dict(sorted(link.impossible.items())),  # battery values read as unknown
         "failures": mission.failures,
     }
-    if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
-        truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
-                 for em in frames.emitters]
-        summary["true_devices"] = [{"mac": d.mac, "true_enu_m": [round(v, 2) for v in t]}
-                                   for d, t in zip(scenario.devices, truth)]
-        summary["error_vs_time"] = error_vs_time(mission.estimate_history, scenario.devices[0].mac, truth[0],
-                                                 (scenario.area.width_m, scenario.area.height_m),
-                                                 mission.t_end_search_s or link.vehicle_time_s)
+    if truth is not None:
+        summary["error_vs_time"] = evt  # [mission time s, error m] of the first device
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     return summary

@@ -68,6 +68,23 @@ def leg_energy_wh(a_en, b_en, airspeed_mps: float, wind_en, power_w: float, **li
     return power_w * (flown / airspeed_mps) ** 3 * t / 3600.0
 
 
+# The vehicle's pack size is read off its telemetry once its remaining percentage (an integer)
+# has fallen this far; it replaces the scenario's pack only when further off than this fraction.
+CAPACITY_MIN_DROP_PCT = 10.0
+CAPACITY_MISMATCH = 0.2
+
+
+def pack_capacity_wh(first: tuple[float, float], now: tuple[float, float]) -> float | None:
+    """The pack's size (Wh) from two (energy used Wh, remaining %) readings of the autopilot:
+    capacity = delta energy used / delta fraction remaining. None until the percentage has
+    fallen by CAPACITY_MIN_DROP_PCT (a 1 % step of a 24 Wh pack is 0.24 Wh)."""
+    (used0_wh, pct0), (used_wh, pct) = first, now
+    drop_pct = pct0 - pct
+    if drop_pct < CAPACITY_MIN_DROP_PCT or used_wh <= used0_wh:
+        return None
+    return (used_wh - used0_wh) / (drop_pct / 100.0)
+
+
 @dataclass
 class ReserveRule:
     """Decides when the battery says 'go home now'.

@@ -10,30 +10,61 @@ code runs lock-stepped against the simulation and against a real autopilot.
 
 Phases: connect (first HEARTBEAT; ask for the telemetry rates) -> wait (until
 the vehicle is ready: past its boot, home known, a position seen; see
-`Link.not_ready_for_mission`) -> setup (upload the scan as a mission - after a
-NAV_TAKEOFF when the aircraft is on the ground -, retried while ArduPlane
-answers MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner
-decision becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is
-back over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
+`Link.not_ready_for_mission`; home within `home_margin_m` of the scenario's
+area) -> setup (upload the scan as a mission - after a NAV_TAKEOFF when the
+aircraft is on the ground -, retried while ArduPlane answers
+MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner decision
+becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is back
+over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
 search ends converged | budget | battery_reserve (then RTL); the mission stops
 without flying the search on link_lost (no HEARTBEAT for LINK_TIMEOUT_S),
-not_ready (not ready within `ready_timeout_s`), mission_refused (the vehicle
-answered the upload with an error, NO_SPACE after NO_SPACE_TRIES tries),
-mission_timeout (it never finished the upload protocol) or mode_refused (AUTO
-refused). `failures` keeps each problem's sentence.
+not_ready (not ready within `ready_timeout_s`), home_far (the vehicle's home
+is not at the scenario's area: the scan would be flown wherever home is),
+mission_refused (the vehicle answered the upload with an error, NO_SPACE
+after NO_SPACE_TRIES tries), mission_timeout (it never finished the upload
+protocol), mode_refused (AUTO refused) or mission_rejected (see below).
+`failures` keeps each problem's sentence.
+
+Rejected missions. PX4 takes an upload (MISSION_ACK ACCEPTED) and only then
+checks it: one it finds infeasible (its fixed-wing default wants a landing in
+every mission: "Mission rejected: Landing waypoint/pattern required") it keeps
+but never flies, and says so in MISSION_CURRENT.mission_state = NO_MISSION and
+in a STATUSTEXT (sent only where a ground station shares the link). Either,
+after an accepted upload and before the scan has reached an item, puts the
+mission in phase rejected: it reports the vehicle's reason, and uploads the
+scan again (after MISSION_CLEAR_ALL: PX4 checks a mission again only when it
+changes) once the vehicle's parameters change (a PARAM_VALUE burst, settled
+for PARAM_SETTLE_S) or once it has restarted (`VehicleRestart`: its readiness
+is awaited first), at most REUPLOADS times; a vehicle that reports a mission
+it will fly again (any other mission_state) resumes the scan. Still rejected
+`rejected_timeout_s` after the last rejection, or after the last re-upload,
+it ends as mission_rejected with the vehicle's reason.
 
 `report(text)` (default: nothing) hears, as it happens, what the mission waits
-for, what it uploads, each refusal and retry, the launch and every ending; the
+for, what it uploads, each refusal, rejection and retry, the launch and every
+ending, and every PROGRESS_PERIOD_S of vehicle time a progress line (phase,
+mission item - and how long it has not moved -, frames, estimate, energy); the
 commands pass one that prints to stderr.
+
+Airspeed. With `command_airspeed` the scenario's airspeed is commanded
+(MAV_CMD_DO_CHANGE_SPEED) when the scan starts and again at every later entry
+into AUTO or GUIDED (ArduPlane forgets it at each mode change). `cosim search`
+and `cosim hil --mission` set it; `cosim run` does not (the simulated autopilot
+cruises at the scenario's airspeed already, and its runs stay byte-identical).
 
 Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
 against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
-plus the reserve. Battery values the telemetry finds impossible (PX4's own
-simulated battery: negative current and charge) arrive as None, so such a
-vehicle is treated as one without battery telemetry: no power estimate, no
-reserve rule; `link.impossible` counts them for the run's summary.
+plus the reserve. The pack is the scenario's (`capacity_wh`) unless the
+vehicle's own telemetry says otherwise: once its remaining percentage has
+fallen CAPACITY_MIN_DROP_PCT points, energy used over fraction used gives its
+pack's size, and one more than CAPACITY_MISMATCH off the scenario's replaces it
+(`battery_source` 'vehicle telemetry', else 'scenario battery'). Battery values
+the telemetry finds impossible (PX4's own simulated battery: negative current
+and charge) arrive as None, so such a vehicle is treated as one without battery
+telemetry: no power estimate, no reserve rule; `link.impossible` counts them
+for the run's summary.
 """
 
 from __future__ import annotations
@@ -46,9 +77,9 @@ from typing import Protocol
 
 import numpy as np
 
-from cosim.geo import GeoOrigin
+from cosim.geo import GeoOrigin, great_circle_m
 from cosim.onboard.mavlink import telemetry as tm
-from cosim.onboard.energy import ReserveRule, wind_to_en
+from cosim.onboard.energy import CAPACITY_MISMATCH, ReserveRule, pack_capacity_wh, wind_to_en
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
@@ -57,7 +88,8 @@ from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
 SEARCH_ENDINGS = ("converged", "budget", "battery_reserve")  # the search ran: the aircraft is sent home (RTL)
 # The mission stops without an RTL: the link is gone, or the search never began.
-STOPS = ("link_lost", "not_ready", "mission_refused", "mission_timeout", "mode_refused")
+STOPS = ("link_lost", "not_ready", "home_far", "mission_refused", "mission_timeout", "mode_refused",
+         "mission_rejected")
 TERMINATIONS = (*SEARCH_ENDINGS, *STOPS)
 
 # Seconds without a vehicle HEARTBEAT (on the link clock) before the link counts as lost.
@@ -72,6 +104,20 @@ HOME_REQUEST_PERIOD_S = 5.0
 # try the upload this many times in all, this far apart (vehicle time).
 NO_SPACE_TRIES = 10
 NO_SPACE_RETRY_S = 2.0
+# After an accepted upload, PX4 checks the mission at once, but a MISSION_CURRENT sent meanwhile
+# still describes the old one: NO_MISSION means rejected only this long after the ACK (vehicle s).
+MISSION_CHECK_GRACE_S = 3.0
+# A rejected mission is uploaded again this many times at most (after parameter changes, restarts).
+REUPLOADS = 5
+# Upload again this long (vehicle s) after the last PARAM_VALUE of a burst (a parameter file loads many).
+PARAM_SETTLE_S = 3.0
+# A progress line every this many vehicle seconds. It says so when the scan has made no
+# progress (no new mission item, not STALL_MOVE_M flown) for STALL_S.
+PROGRESS_PERIOD_S = 30.0
+STALL_S = 60.0
+STALL_MOVE_M = 50.0
+# Modes ArduPlane (and PX4) fly a commanded airspeed in; ArduPlane resets it on entering any mode.
+SPEED_MODES = ("AUTO", "GUIDED", "AUTO.MISSION", "AUTO.LOITER")
 # STATUSTEXT at this severity or worse (MAV_SEVERITY_WARNING = 4) is reported before the launch
 # (ArduPlane's "PreArm: ..." reasons, "Only 0 items are supported").
 REPORT_SEVERITY = 4
@@ -111,6 +157,10 @@ class MissionConfig:
     bayes: BayesParams | None = None  # the Bayesian locator (planner.method: bayes); None: the paper's GP-EI
     takeoff_alt_m: float = 30.0  # NAV_TAKEOFF height above home for a ground start (at most alt_m)
     ready_timeout_s: float = 300.0  # vehicle seconds to wait for a ready vehicle before giving up
+    rejected_timeout_s: float = 600.0  # vehicle seconds a rejected mission waits for a fix (parameters, restart)
+    # The vehicle's home may lie this far outside the area (as the scenario's own flight.home_en may).
+    home_margin_m: float = 2000.0
+    command_airspeed: bool = False  # DO_CHANGE_SPEED to airspeed_mps (see the module docstring)
 
 
 @dataclass
@@ -181,6 +231,25 @@ class Mission:
         self._t_retry_upload_s: float | None = None
         self._takeoff_alt_m: float | None = None  # the uploaded NAV_TAKEOFF's height, None: none uploaded
         self._launch_said: set[str] = set()
+        self.t_start_s: float | None = None  # vehicle time the scan started (AUTO accepted): mission time 0
+        self.rejection: str | None = None  # the vehicle's reason while it rejects the uploaded mission
+        self.reuploads = 0
+        self._t_rejected_s: float | None = None
+        self._t_params_s: float | None = None  # last PARAM_VALUE while rejected
+        self._params_changed: list[str] = []
+        self._clear_first = False  # the next upload clears the vehicle's mission first
+        self._rejection_from_text = False
+        self._pending_clear = None
+        self._scan_progressed = False  # an item of the uploaded mission was reached
+        self._mission_seq: int | None = None  # MISSION_CURRENT.seq
+        self._t_moved_s: float | None = None  # vehicle time the scan last made progress (item, or STALL_MOVE_M)
+        self._moved_from: tuple[float, float] | None = None
+        self._t_progress_s: float | None = None
+        self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
+        self._speed_pending: list = []
+        self.battery_source = "scenario battery"  # or 'vehicle telemetry'
+        self.capacity_wh = config.capacity_wh     # the pack the reserve rule uses
+        self._pack_first: tuple[float, float] | None = None  # (energy used Wh, remaining %) first seen
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -199,6 +268,8 @@ class Mission:
             self._wait_ready()
         elif self.phase == "setup":
             self._check_setup()
+        elif self.phase == "scan" and self.rejection is not None:
+            self._enter_rejected()
         elif self.phase in ("scan", "search"):
             if self._takeoff_alt_m is not None:
                 self._watch_launch()
@@ -207,6 +278,13 @@ class Mission:
         elif self.phase == "return":
             self._take_frames()
             self._return_step()
+        if self.phase == "rejected":
+            self._take_frames()
+            self._rejected_step()
+        if self._speed_pending:
+            self._check_speed()
+        if not self.finished and self.phase != "connect":
+            self._progress()
 
     # ------------------------------------------------------------- telemetry
     def _on_event(self, ev) -> None:
@@ -221,11 +299,24 @@ class Mission:
         elif isinstance(ev, tm.MissionProgress):
             if ev.reached and self._scan_last_seq is not None and ev.seq >= self._scan_last_seq:
                 self.planner.notify_scan_done(ev.t_s)
+            self._on_mission_progress(ev)
         elif isinstance(ev, tm.StatusText):
-            before_launch = self.phase in ("connect", "wait", "setup") or (
+            before_launch = self.phase in ("connect", "wait", "setup", "rejected") or (
                 self._takeoff_alt_m is not None and "airborne" not in self._launch_said)
-            if ev.severity <= REPORT_SEVERITY and before_launch:
+            if ev.rejects_mission and self._accepted_upload_t_s() is not None:
+                self._note_rejection(ev.text, from_text=True)
+            elif ev.severity <= REPORT_SEVERITY and before_launch:
                 self.report(f"vehicle says: {ev.text}")
+        elif isinstance(ev, tm.ParamValue):
+            if self.phase == "rejected":
+                self._t_params_s = ev.t_s
+                if ev.name not in self._params_changed:
+                    self._params_changed.append(ev.name)
+        elif isinstance(ev, tm.ModeChange):
+            if self.config.command_airspeed and self.phase in ("scan", "search") and ev.mode in SPEED_MODES:
+                self._command_airspeed()
+        elif isinstance(ev, tm.VehicleRestart):
+            self._on_restart(ev)
 
     def _on_position(self, ev: tm.Position) -> None:
         c = self.config
@@ -240,6 +331,11 @@ class Mission:
             self._home_en, self._home_seen = (he, hn), home
         if self.phase in ("scan", "search", "return"):
             self.planner.on_position(ev.t_s, e, n, up)
+        if self.phase == "scan":
+            if self._moved_from is None:
+                self._moved_from = (e, n)
+            elif math.hypot(e - self._moved_from[0], n - self._moved_from[1]) > STALL_MOVE_M:
+                self._moved_from, self._t_moved_s = (e, n), ev.t_s
         if self.logs is not None:
             gs = math.hypot(vn, ve)
             self.logs.track.row((f"{ev.t_s:.3f}", f"{ev.lat_deg:.7f}", f"{ev.lon_deg:.7f}", f"{ev.alt_m:.2f}",
@@ -257,6 +353,11 @@ class Mission:
         self._t_wind_s = ev.t_s
 
     def _on_battery(self, ev: tm.Battery) -> None:
+        if ev.energy_consumed_j is not None and ev.remaining_pct is not None:
+            self._check_pack(ev.energy_consumed_j / 3600.0, ev.remaining_pct)
+        if self.battery_source == "vehicle telemetry":
+            self._on_battery_of_vehicle(ev)
+            return
         if ev.energy_consumed_j is not None:
             hist = self._energy_hist
             hist.append((ev.t_s, ev.energy_consumed_j))
@@ -283,6 +384,38 @@ class Mission:
         if ev.remaining_pct is not None:
             self._battery_pct = ev.remaining_pct
 
+    def _check_pack(self, used_wh: float, remaining_pct: float) -> None:
+        """Take the vehicle's pack when its telemetry shows one clearly not the scenario's."""
+        if self._pack_first is None:
+            self._pack_first = (used_wh, remaining_pct)
+            return
+        if self.battery_source == "vehicle telemetry":
+            return
+        cap = pack_capacity_wh(self._pack_first, (used_wh, remaining_pct))
+        scenario_wh = self.config.capacity_wh
+        if cap is None or abs(cap - scenario_wh) <= CAPACITY_MISMATCH * scenario_wh:
+            return
+        self.battery_source = "vehicle telemetry"
+        self.capacity_wh = self.reserve.capacity_wh = cap
+        self.report(f"the vehicle's own battery telemetry says its pack holds {cap:.1f} Wh "
+                    f"({used_wh - self._pack_first[0]:.2f} Wh used for {self._pack_first[1] - remaining_pct:g} % "
+                    f"of it), not the scenario's {scenario_wh:g} Wh: the reserve rule uses the vehicle's pack")
+
+    def _on_battery_of_vehicle(self, ev: tm.Battery) -> None:
+        """The vehicle's pack: its remaining % of the size its telemetry gave (see _check_pack)."""
+        if ev.energy_consumed_j is not None:
+            self._energy_used_wh = ev.energy_consumed_j / 3600.0
+            hist = self._energy_hist
+            hist.append((ev.t_s, ev.energy_consumed_j))
+            while len(hist) > 2 and hist[1][0] <= ev.t_s - POWER_WINDOW_S:
+                hist.popleft()
+            span_s = hist[-1][0] - hist[0][0]
+            if span_s >= POWER_WINDOW_S / 4:
+                self._power_w = (hist[-1][1] - hist[0][1]) / span_s
+        if ev.remaining_pct is not None:
+            self._remaining_wh = self.capacity_wh * ev.remaining_pct / 100.0
+            self._battery_pct = ev.remaining_pct
+
     # ------------------------------------------------------------------ phases
     def _latlon(self, east_m: float, north_m: float) -> tuple[float, float]:
         lat, lon, _ = self.config.origin.to_geodetic(east_m, north_m, 0.0)
@@ -298,7 +431,8 @@ class Mission:
         """Upload the scan once the vehicle is ready; say what it waits for; give up after ready_timeout_s."""
         reason = self.link.not_ready_for_mission()
         if reason is None:
-            self._upload()
+            if not self._home_far():
+                self._upload()
             return
         if reason != self._wait_reason:
             self._wait_reason = reason
@@ -314,8 +448,30 @@ class Mission:
             self._fail("not_ready", f"the vehicle was not ready for the mission within "
                                     f"{self.config.ready_timeout_s:g} s: {reason}")
 
+    def _home_far(self) -> bool:
+        """End the mission (home_far) when the vehicle's home is not at the scenario's area."""
+        c = self.config
+        lat, lon, alt = self.link.home
+        e, n, _ = c.origin.to_enu(lat, lon, alt)
+        m = c.home_margin_m
+        if -m <= e <= c.area.width_m + m and -m <= n <= c.area.height_m + m:
+            return False
+        d_km = great_circle_m(c.origin.lat_deg, c.origin.lon_deg, lat, lon) / 1000.0
+        self._fail("home_far", f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d_km:,.1f} km from the scenario's "
+                               f"origin ({c.origin.lat_deg:.6f}, {c.origin.lon_deg:.6f}), more than {m:g} m outside "
+                               f"its {c.area.width_m:g} x {c.area.height_m:g} m area: the scan would be flown there. "
+                               f"Set the autopilot's home at the area (SITL: start it there, e.g. ArduPilot "
+                               f"--home / -L, PX4 PX4_HOME_LAT/PX4_HOME_LON) or the scenario's area.origin at the "
+                               f"vehicle's home")
+        return True
+
     def _upload(self) -> None:
         c = self.config
+        if self._clear_first:  # a re-upload: clear first (PX4 checks a mission only when it changes)
+            self._clear_first = False
+            self._pending_clear = self.link.clear_mission()
+            self.phase = "setup"
+            return
         waypoints = [(*self._latlon(e, n), c.alt_m) for e, n in self.planner.scan_waypoints()]
         takeoff = None if self.link.airborne else min(c.takeoff_alt_m, c.alt_m)
         self._pending_upload = self.link.upload_mission(waypoints, takeoff_alt_m=takeoff)
@@ -324,7 +480,7 @@ class Mission:
         # ArduPilot numbers the items from 1 after home at 0; PX4 from 0. A take-off comes first.
         first_seq = (0 if self.link.flavour == "px4" else 1) + (takeoff is not None)
         self._scan_last_seq = first_seq + len(waypoints) - 1
-        if self._upload_tries == 1:
+        if self._upload_tries == 1 and self.reuploads == 0:
             lat, lon, alt = self.link.home
             how = (f"after a NAV_TAKEOFF to {takeoff:g} m (the aircraft is on the ground)" if takeoff is not None
                    else "no take-off (the aircraft is airborne)")
@@ -333,6 +489,15 @@ class Mission:
         self.phase = "setup"
 
     def _check_setup(self) -> None:
+        if self._pending_clear is not None:
+            clear = self._pending_clear
+            if not clear.done:
+                return
+            self._pending_clear = None
+            if not clear.accepted:
+                self.report(f"the vehicle did not clear its mission ({clear.error}): uploading over it")
+            self._upload()
+            return
         up = self._pending_upload
         if self._t_retry_upload_s is not None:
             if self._t_s >= self._t_retry_upload_s:
@@ -353,11 +518,151 @@ class Mission:
                            f"scan mission upload failed{tries}: {up.error}")
             return
         start = self._pending_start
-        if start.done and start.accepted:
+        if start.done and self.rejection is not None:
+            if not start.accepted:
+                self.report(f"AUTO refused ({start.error}): the vehicle rejects the mission")
+            self._enter_rejected()
+        elif start.done and start.accepted:
             self.phase = "scan"
+            if self.t_start_s is None:
+                self.t_start_s = self._t_s
+            self._t_moved_s, self._moved_from = self._t_s, None
             self.report("AUTO: flying the scan" + (" from its NAV_TAKEOFF" if self._takeoff_alt_m is not None else ""))
+            if self.config.command_airspeed and self.link.mode in SPEED_MODES:
+                self._command_airspeed()  # already in AUTO: no ModeChange to come (see _on_event)
         elif start.done:
             self._fail("mode_refused", f"could not switch to AUTO for the scan: {start.error}")
+
+    # ------------------------------------------------------- rejected missions
+    def _accepted_upload_t_s(self) -> float | None:
+        """Vehicle time the current scan upload was accepted; None while none is."""
+        up = self._pending_upload
+        return up.t_done_s if up is not None and up.accepted and self._pending_clear is None else None
+
+    def _on_mission_progress(self, ev: tm.MissionProgress) -> None:
+        if ev.reached:
+            if self._accepted_upload_t_s() is not None and self.phase in ("scan", "search"):
+                self._scan_progressed = True
+            return
+        if ev.seq != self._mission_seq:
+            self._mission_seq, self._t_moved_s = ev.seq, ev.t_s
+        t_ok = self._accepted_upload_t_s()
+        if ev.state is None or t_ok is None or ev.t_s < t_ok + MISSION_CHECK_GRACE_S:
+            return
+        if ev.no_mission:
+            self._note_rejection("the vehicle holds no mission it will fly (MISSION_CURRENT mission_state "
+                                 "NO_MISSION after it accepted the upload)", from_text=False)
+        elif self.rejection is not None and self.phase in ("setup", "rejected"):
+            name = tm.MISSION_STATE_NAMES.get(ev.state, f"mission_state {ev.state}")
+            self.report(f"the vehicle now takes the mission (MISSION_CURRENT {name}): switching to AUTO")
+            self.rejection = None
+            self._pending_start = self.link.start_mission()
+            self.phase = "setup"
+
+    def _note_rejection(self, reason: str, *, from_text: bool) -> None:
+        if self._scan_progressed or self.phase not in ("setup", "scan", "rejected"):
+            return  # the scan is flying (or over): the vehicle flies this mission
+        if self.rejection is not None and not from_text and self._rejection_from_text:
+            return  # keep the vehicle's own words
+        if self.phase == "rejected" and self.rejection is not None and reason != self.rejection:
+            self.report(f"the vehicle says: {reason}")
+        self.rejection = reason
+        self._rejection_from_text = from_text
+
+    def _enter_rejected(self) -> None:
+        reason = self.rejection
+        self.phase = "rejected"
+        self.t_start_s = None  # the scan never started: mission time begins with one the vehicle flies
+        self._t_rejected_s = self._t_s
+        self._t_params_s = None
+        self._params_changed = []
+        if self.reuploads >= REUPLOADS:
+            self._fail("mission_rejected", f"the vehicle rejected the scan mission again after {self.reuploads} "
+                                           f"re-uploads: {reason}")
+            return
+        hint = ""
+        if "landing" in reason.lower():
+            hint = (" (PX4 fixed wing wants a landing in every mission by default: set MIS_TKO_LAND_REQ to 0, "
+                    "e.g. `param set MIS_TKO_LAND_REQ 0`)")
+        elif not self._rejection_from_text:
+            hint = (" (PX4 says why - 'Mission rejected: ...' - in a STATUSTEXT to a ground station on its link: "
+                    "QGroundControl shows it)")
+        self.report(f"the vehicle accepted the scan upload but will not fly it: {reason}{hint}. The scan is "
+                    f"uploaded again after a parameter change or a restart of the vehicle ({REUPLOADS - self.reuploads} "
+                    f"re-uploads left); the mission gives up {self.config.rejected_timeout_s:g} s (vehicle time) "
+                    f"from now")
+
+    def _rejected_step(self) -> None:
+        if self._t_params_s is not None and self._t_s - self._t_params_s >= PARAM_SETTLE_S:
+            names = ", ".join(self._params_changed[:5]) + (" ..." if len(self._params_changed) > 5 else "")
+            self._reupload(f"the vehicle's parameters changed ({names})")
+            return
+        if self._t_s - self._t_rejected_s > self.config.rejected_timeout_s:
+            self._fail("mission_rejected", f"the vehicle rejected the scan mission and nothing changed within "
+                                           f"{self.config.rejected_timeout_s:g} s: {self.rejection}")
+
+    def _reupload(self, why: str) -> None:
+        self.reuploads += 1
+        self.report(f"{why}: uploading the scan again ({self.reuploads} of {REUPLOADS})")
+        self._restart_setup()
+        self._upload()
+
+    def _restart_setup(self) -> None:
+        """Forget the last upload: the next one clears the vehicle's mission first."""
+        self.rejection = None
+        self._pending_upload = self._pending_start = self._pending_clear = None
+        self._t_retry_upload_s = None
+        self._upload_tries = 0
+        self._clear_first = True
+        if not self._scan_progressed:
+            self.t_start_s = None
+
+    def _on_restart(self, ev: tm.VehicleRestart) -> None:
+        if self.phase in ("connect", "wait") or self.finished:
+            return  # not uploaded yet: the readiness wait covers the restart
+        if self._scan_progressed or self.phase not in ("setup", "scan", "rejected"):
+            self.report(f"the vehicle restarted (its boot clock went back from {ev.previous_boot_s:.0f} s to "
+                        f"{ev.boot_s:.0f} s) in phase {self.phase}: carrying on")
+            return
+        if self.phase == "rejected":
+            self.reuploads += 1
+        self.report(f"the vehicle restarted (boot clock back from {ev.previous_boot_s:.0f} s to {ev.boot_s:.0f} s): "
+                    f"waiting for it to be ready, then uploading the scan again"
+                    + (f" ({self.reuploads} of {REUPLOADS})" if self.phase == "rejected" else ""))
+        self._restart_setup()
+        self._wait_reason = None
+        self._t_wait0_s = None
+        self.phase = "wait"
+
+    # ------------------------------------------------------------- airspeed
+    def _command_airspeed(self) -> None:
+        self._speed_pending.append(self.link.change_speed(self.config.airspeed_mps))
+
+    def _check_speed(self) -> None:
+        for cmd in [c for c in self._speed_pending if c.done]:
+            self._speed_pending.remove(cmd)
+            if cmd.accepted:
+                if self.airspeed_command != "accepted":
+                    self.report(f"airspeed {self.config.airspeed_mps:g} m/s commanded (DO_CHANGE_SPEED accepted)")
+                self.airspeed_command = "accepted"
+            elif self.airspeed_command != cmd.error:
+                self.airspeed_command = cmd.error
+                self.report(f"the vehicle did not take airspeed {self.config.airspeed_mps:g} m/s ({cmd.error}): "
+                            f"it flies its own cruise airspeed")
+
+    # ------------------------------------------------------------- progress
+    def _progress(self) -> None:
+        """A progress line every PROGRESS_PERIOD_S of vehicle time (never a silent wait)."""
+        if not self.link.vehicle_clock_known:
+            return
+        t = self._t_s
+        if self._t_progress_s is None:
+            self._t_progress_s = t
+            return
+        if t - self._t_progress_s < PROGRESS_PERIOD_S:
+            return
+        self._t_progress_s = t
+        self.report(progress_line(self, t))
 
     def _watch_launch(self) -> None:
         """Say, once each, that a ground start waits to be armed, and when it is airborne."""
@@ -370,7 +675,7 @@ class Mission:
         elif self.link.armed is False and "disarmed" not in said:
             said.add("disarmed")
             self.report("on the ground in AUTO but disarmed: arm the aircraft (e.g. MAVProxy `arm throttle`) "
-                        "and ArduPlane launches on the NAV_TAKEOFF; the mission never arms it")
+                        "and the autopilot launches on the NAV_TAKEOFF; the mission never arms it")
         elif self.link.armed and "armed" not in said:
             said.add("armed")
             self.report("armed on the ground: waiting for the launch")
@@ -519,6 +824,35 @@ class Mission:
     def wind_en(self) -> tuple[float, float]:
         """The smoothed wind the reserve rule and planner use: (east, north) m/s it blows along."""
         return self._wind_en
+
+
+def progress_line(m: Mission, t_s: float) -> str:
+    """One line on where the mission is at vehicle time t_s."""
+    parts = [f"{m.phase} at {t_s:.0f} s", f"mode {m.link.mode}"]
+    if m.t_start_s is not None:
+        parts[0] += f" (mission time {t_s - m.t_start_s:.0f} s)"
+    if m.phase == "wait":
+        left = m.config.ready_timeout_s - (t_s - (m._t_wait0_s if m._t_wait0_s is not None else t_s))
+        parts.append(f"waiting: {m._wait_reason} ({left:.0f} s left)")
+    elif m.phase == "rejected":
+        left = m.config.rejected_timeout_s - (t_s - m._t_rejected_s)
+        parts.append(f"the vehicle still rejects the scan: {m.rejection} ({left:.0f} s left for a parameter "
+                     f"change or a restart)")
+    elif m.phase == "scan":
+        if m._mission_seq is not None:
+            parts.append(f"mission item {m._mission_seq}")
+        if m._t_moved_s is not None and t_s - m._t_moved_s >= STALL_S:
+            parts.append(f"no progress for {t_s - m._t_moved_s:.0f} s (no new mission item, not {STALL_MOVE_M:g} m "
+                         f"flown)" + (": the aircraft is disarmed" if m.link.armed is False else ""))
+    n_frames = sum(m.frames_kept.values())
+    parts.append(f"{n_frames} frames from {len(m.frames_kept)} device{'s' if len(m.frames_kept) != 1 else ''}")
+    mac = m.focus_mac()
+    est = m.planner.estimates.get(mac) if mac is not None else None
+    if est is not None:
+        parts.append(f"estimate {mac} at ({est.east_m:.0f}, {est.north_m:.0f}) m from {est.n_measurements} "
+                     f"measurements" + (", converged" if est.converged else ""))
+    parts.append(f"{m.energy_used_wh:.1f} Wh used")
+    return ", ".join(parts)
 
 
 def _quiet(_text: str) -> None:

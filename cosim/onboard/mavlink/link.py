@@ -13,8 +13,8 @@ Identity and protocol. MAVLink 2, ardupilotmega dialect, via the pymavlink
 dialect module (no mavutil globals, no environment switches). We speak as a
 companion computer: sysid 1 (the vehicle's system, as a companion on the
 aircraft's own bus is), compid 191 `MAV_COMP_ID_ONBOARD_COMPUTER`, heartbeat
-`MAV_TYPE_ONBOARD_CONTROLLER` / `MAV_AUTOPILOT_INVALID` at 1 Hz on the link's
-clock. The vehicle is the first component whose HEARTBEAT names a real
+`MAV_TYPE_ONBOARD_CONTROLLER` / `MAV_AUTOPILOT_INVALID` once a second on the
+vehicle's clock or the link's, whichever runs faster (see Clocks). The vehicle is the first component whose HEARTBEAT names a real
 autopilot (then, unless `request_home=False`, the link asks it for
 HOME_POSITION once, kept in `link.home`; a HOME_POSITION that came before that
 first HEARTBEAT is kept too, and applied if it came from the vehicle's system);
@@ -36,16 +36,35 @@ Every command is a `PendingCommand`: sent at once, re-sent every
 Missions (`PendingMission`) and parameters (`PendingParam`) follow the same rule.
 These objects, and the mission-upload protocol, are in `pending.py`.
 
-Clocks. `clock()` (seconds) measures heartbeat periods and timeouts: the
+Clocks. `clock()` (seconds) measures re-send periods and timeouts: the
 simulation's clock in lock-step, the transport's monotonic wall clock on a real
 link. Events are stamped with the *vehicle's* time (`time_boot_ms`), see
-`telemetry.py`; `link.vehicle_time_s` is the latest vehicle time seen.
+`telemetry.py`; `link.vehicle_time_s` is the latest vehicle time seen (once the
+vehicle is identified, from its own messages only). A heartbeat is due one
+period after the last one on whichever clock gets there first: the link clock
+(a fixed grid), or the vehicle clock (its latest stamp carried forward on the
+link clock until the next, `vehicle_clock_now()`). A simulation running 5x
+real time behind a wall-clock link thus hears 5 heartbeats a wall second, one
+per second of its own time (PX4 counts a companion lost after 2.5 s of its
+time without one); in lock-step the two clocks are one and the link clock's
+grid alone sets the heartbeats (the vehicle's millisecond stamps never get
+ahead of it by `HEARTBEAT_STAMP_SLACK_S`).
+
+Restarts. A vehicle whose time_boot_ms goes back by more than
+`RESTART_BACKSTEP_S` has restarted: the link emits `VehicleRestart`, counts it
+in `restarts`, forgets home and the last position (a restarted vehicle sets
+them again; HOME_POSITION is asked for), and keeps its own vehicle clock
+running on: later stamps are shifted by the offset that continues it, so no
+timeout or time series ever runs backwards.
 
 Readiness. `not_ready_for_mission()` is None once the vehicle can take a mission
 (identified, past its boot - not INITIALISING -, home known, a position seen),
 else a short reason ('vehicle INITIALISING', 'home position not known yet').
 ArduPlane answers an upload it gets while booting with MAV_MISSION_NO_SPACE.
 `airborne` says whether the position says it flies (None before a position).
+
+Texts. A STATUSTEXT longer than 50 characters comes in chunks (MAVLink 2 `id`,
+`chunk_seq`): the link joins them into one `StatusText` event.
 
 Hooks: `add_hook(fn)` calls `fn(direction, raw, t_s)` for every packet both ways
 ('in' / 'out', the raw MAVLink bytes, vehicle time) - e.g. `TlogWriter.record`.
@@ -61,12 +80,13 @@ API (all commands return at once with a Pending* object):
     change_speed(airspeed_mps) / return_to_launch() / start_mission()
     command_long(cmd, p1..p7) / command_int(cmd, frame, p1..p4, x, y, z)
     upload_mission([(lat_deg, lon_deg, relative_alt_m), ...], takeoff_alt_m=None) -> PendingMission
+    clear_mission() -> PendingMission   (MISSION_CLEAR_ALL: PX4 checks a mission again only when it changes)
     not_ready_for_mission() -> str | None; airborne -> bool | None
     get_param(name) / set_param(name, value) -> PendingParam
     wait_vehicle(timeout_s) -> VehicleInfo; wait(pending, timeout_s=None)   (real links)
     state: connected, vehicle (VehicleInfo), flavour, mode, custom_mode, system_status, armed,
-           home, last_position, vehicle_time_s, vehicle_clock_known, seconds_since_heartbeat(),
-           sent, received, impossible ({MAVLink field: {reason: count}} of telemetry values
+           home, last_position, vehicle_time_s, vehicle_clock_known, vehicle_clock_now(),
+           seconds_since_heartbeat(), restarts, sent, received, impossible ({MAVLink field: {reason: count}} of telemetry values
            read as None because our aircraft cannot have them, see telemetry.py)
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
@@ -89,6 +109,16 @@ ONBOARD_SYSID = 1
 ONBOARD_COMPID = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 
 HEARTBEAT_PERIOD_S = 1.0
+# time_boot_ms is in milliseconds and read when a message arrives: a vehicle clock this little
+# ahead of the link's is still the same clock (lock-step), not a faster one.
+HEARTBEAT_STAMP_SLACK_S = 0.005
+# A time_boot_ms this far below the highest seen is a restarted vehicle, not a late packet.
+RESTART_BACKSTEP_S = 2.0
+# STATUSTEXT carries 50 characters; MAVLink 2 sends a longer text as chunks of one `id`
+# (chunk_seq 0, 1, ...), the last one shorter. PX4's "Mission rejected: Landing waypoint/pattern
+# required" is 51. A full chunk waits this long (link clock) for its continuation.
+STATUSTEXT_CHARS = 50
+STATUSTEXT_HOLD_S = 1.0
 RETRY_INTERVAL_S = 1.0
 MAX_TRIES = 5
 
@@ -167,6 +197,10 @@ class Link:
         self.vehicle: VehicleInfo | None = None
         self.vehicle_time_s = 0.0
         self.vehicle_clock_known = False  # a message stamped with time_boot_ms has arrived
+        self.restarts = 0                 # times the vehicle's boot clock went back
+        self._boot_offset_s = 0.0         # added to the vehicle's boot stamps since its last restart
+        self._boot_high_s = -math.inf     # highest time_boot_ms (s) since identification / the last restart
+        self._t_link_at_vehicle_s = 0.0   # link clock when vehicle_time_s last advanced
         self.custom_mode: int | None = None
         self.system_status: int | None = None  # MAV_STATE of the vehicle's last HEARTBEAT
         self.armed: bool | None = None
@@ -176,7 +210,9 @@ class Link:
         self._early_homes: dict[int, tuple[float, float, float]] = {}  # sysid -> HOME_POSITION before identification
         self.last_position: tm.Position | None = None
         self.impossible: dict[str, dict[str, int]] = {}
-        self._next_heartbeat_s = -math.inf
+        self._next_heartbeat_s = -math.inf          # on the link clock
+        self._next_heartbeat_vehicle_s = math.inf   # on the vehicle clock (inf: not known at the last one)
+        self._text_held: tuple[int, int, float, tm.StatusText] | None = None  # (id, next chunk, link t, so far)
         self._commands: dict[int, deque[PendingCommand]] = {}
         self._upload = MissionUpload(self.send)
         self._params: dict[str, deque[PendingParam]] = {}
@@ -215,6 +251,13 @@ class Link:
             return math.inf
         return self.clock() - self.last_heartbeat_s
 
+    def vehicle_clock_now(self, now_s: float | None = None) -> float | None:
+        """The vehicle's time now: its latest stamp carried forward on the link clock; None before one."""
+        if not self.vehicle_clock_known:
+            return None
+        now = self.clock() if now_s is None else now_s
+        return self.vehicle_time_s + max(0.0, now - self._t_link_at_vehicle_s)
+
     def close(self) -> None:
         self.transport.close()
 
@@ -232,31 +275,71 @@ class Link:
                 if msg.get_type() == "BAD_DATA":
                     continue
                 self._handle(msg, now_s, events)
-        if now_s >= self._next_heartbeat_s:
-            # On a fixed grid (no drift with the caller's tick length); after a gap, restart it.
-            nxt = self._next_heartbeat_s + self.heartbeat_period_s
-            self._next_heartbeat_s = nxt if nxt > now_s else now_s + self.heartbeat_period_s
+        if self._text_held is not None and now_s - self._text_held[2] > STATUSTEXT_HOLD_S:
+            events.append(self._text_held[3])  # a text of exactly 50 characters: no shorter chunk follows
+            self._text_held = None
+        if self._heartbeat_due(now_s):
             self.send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
                                                  mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, mavlink2.MAV_STATE_ACTIVE))
         self._service_retries(now_s)
         return events
 
-    def _handle(self, msg, now_s: float, events: list) -> None:
-        self.received += 1
-        t_msg = tm.message_time_s(msg, self.vehicle_time_s)
+    def _heartbeat_due(self, now_s: float) -> bool:
+        """One period after the last heartbeat on the link clock or on the vehicle's (see Clocks)."""
+        period = self.heartbeat_period_s
+        v_now = self.vehicle_clock_now(now_s)
+        on_link = now_s >= self._next_heartbeat_s
+        if not on_link and (v_now is None or v_now < self._next_heartbeat_vehicle_s):
+            return False
+        if on_link:
+            # On a fixed grid (no drift with the caller's tick length); after a gap, restart it.
+            nxt = self._next_heartbeat_s + period
+            self._next_heartbeat_s = nxt if nxt > now_s else now_s + period
+        else:
+            self._next_heartbeat_s = now_s + period  # the vehicle's clock came first: both start again
+        self._next_heartbeat_vehicle_s = math.inf if v_now is None else v_now + period + HEARTBEAT_STAMP_SLACK_S
+        return True
+
+    def _read_clock(self, msg, now_s: float, events: list) -> None:
+        """Advance the vehicle clock from a message of the vehicle (any message before identification)."""
+        ms = getattr(msg, "time_boot_ms", None)
+        if ms is None:
+            return
+        boot_s = ms / 1000.0
+        if self.vehicle is not None and boot_s < self._boot_high_s - RESTART_BACKSTEP_S:
+            self._on_restart(boot_s, events)
+        if boot_s > self._boot_high_s:
+            self._boot_high_s = boot_s
+        t_msg = boot_s + self._boot_offset_s
         if t_msg > self.vehicle_time_s:
             self.vehicle_time_s = t_msg
-        if not self.vehicle_clock_known and getattr(msg, "time_boot_ms", None) is not None:
-            self.vehicle_clock_known = True
-        for fn in self._hooks:
-            fn("in", bytes(msg.get_msgbuf()), self.vehicle_time_s)
+            self._t_link_at_vehicle_s = now_s
+        self.vehicle_clock_known = True
+
+    def _on_restart(self, boot_s: float, events: list) -> None:
+        self.restarts += 1
+        events.append(tm.VehicleRestart(self.vehicle_time_s, self._boot_high_s, boot_s))
+        self._boot_offset_s = self.vehicle_time_s - boot_s  # the link's vehicle clock runs on from here
+        self._boot_high_s = -math.inf
+        self.home = None            # set again by the restarted vehicle
+        self.last_position = None
+        if self.request_home:
+            self.home_request = self.request_message("HOME_POSITION")
+
+    def _handle(self, msg, now_s: float, events: list) -> None:
+        self.received += 1
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self.vehicle is None or src == (self.vehicle.sysid, self.vehicle.compid):
+            self._read_clock(msg, now_s, events)
+        for fn in self._hooks:
+            fn("in", bytes(msg.get_msgbuf()), self.vehicle_time_s)
         if self.vehicle is None:
             if (kind == "HEARTBEAT" and msg.autopilot != mavlink2.MAV_AUTOPILOT_INVALID
                     and msg.type != mavlink2.MAV_TYPE_GCS):
                 flavour = "px4" if msg.autopilot == mavlink2.MAV_AUTOPILOT_PX4 else "ardupilot"
                 self.vehicle = VehicleInfo(src[0], src[1], msg.type, msg.autopilot, flavour)
+                self._boot_high_s = -math.inf  # restarts are judged on the vehicle's own stamps from here
                 if src[0] in self._early_homes:
                     self.home = self._early_homes[src[0]]  # sent before we knew the vehicle: still its home
                 self._early_homes.clear()
@@ -269,7 +352,7 @@ class Link:
                 return
         if src != (self.vehicle.sysid, self.vehicle.compid):
             return  # another GCS or component on the network: not our vehicle
-        event = tm.decode(msg, self.vehicle_time_s)
+        event = tm.decode(msg, self.vehicle_time_s, self._boot_offset_s)
         if kind == "HEARTBEAT":
             self.last_heartbeat_s = now_s
             self.system_status = msg.system_status
@@ -297,8 +380,26 @@ class Link:
             for name, reason in event.impossible:
                 counts = self.impossible.setdefault(name, {})
                 counts[reason] = counts.get(reason, 0) + 1
+        elif kind == "STATUSTEXT":
+            event = self._join_statustext(msg, event, now_s, events)
         if event is not None:
             events.append(event)
+
+    def _join_statustext(self, msg, event: tm.StatusText, now_s: float, events: list) -> tm.StatusText | None:
+        """The whole text once its last chunk is in (see Texts), else None."""
+        text_id, chunk = getattr(msg, "id", 0), getattr(msg, "chunk_seq", 0)
+        held = self._text_held
+        if held is not None and (text_id != held[0] or chunk != held[1]):
+            events.append(held[3])  # its continuation never came
+            held = self._text_held = None
+        last = text_id == 0 or len(event.text) < STATUSTEXT_CHARS
+        if held is not None:
+            event = tm.StatusText(held[3].t_s, held[3].severity, held[3].text + event.text)
+        if last:
+            self._text_held = None
+            return event
+        self._text_held = (text_id, chunk + 1, now_s, event)
+        return None
 
     # ---------------------------------------------------------------- readiness
     def not_ready_for_mission(self) -> str | None:
@@ -503,6 +604,18 @@ class Link:
                 for seq, (frame, command, p1, lat, lon, alt) in enumerate(items)]
         build_count = lambda: self._mav.mission_count_encode(ts, tc, len(msgs))
         mission = PendingMission(msgs, build_count, self.max_tries, self.retry_interval_s)
+        self._upload.start(mission, self.clock(), self.vehicle_time_s)
+        return mission
+
+    def clear_mission(self) -> PendingMission:
+        """MISSION_CLEAR_ALL (mission items), answered by MISSION_ACK: `.accepted` once cleared.
+
+        It runs in the upload's place (one at a time; it supersedes an upload in flight).
+        PX4 checks a mission's feasibility only when it changes (same items, same CRC: no new
+        check), so a mission it rejected is cleared before it is uploaded again."""
+        ts, tc = self._target()
+        build = lambda: self._mav.mission_clear_all_encode(ts, tc, mavlink2.MAV_MISSION_TYPE_MISSION)
+        mission = PendingMission([], build, self.max_tries, self.retry_interval_s, label="mission clear")
         self._upload.start(mission, self.clock(), self.vehicle_time_s)
         return mission
 

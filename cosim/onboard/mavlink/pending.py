@@ -92,8 +92,10 @@ class PendingMission(_Retrying):
       'superseded' a newer upload replaced it
     """
 
-    def __init__(self, items: list, build_count: Callable[[], object], max_tries: int, retry_interval_s: float):
+    def __init__(self, items: list, build_count: Callable[[], object], max_tries: int, retry_interval_s: float,
+                 label: str = "mission upload"):
         super().__init__(max_tries, retry_interval_s)
+        self.label = label            # what its errors call it ('mission clear': no items, MISSION_CLEAR_ALL)
         self.items = items            # MISSION_ITEM_INT messages, seq order
         self.count = len(items)
         self._build_count = build_count  # -> the MISSION_COUNT message
@@ -166,7 +168,7 @@ class MissionUpload:
     def start(self, mission: PendingMission, now_s: float, t_s: float) -> None:
         """Begin uploading `mission`; it supersedes one still running."""
         if self.mission is not None:
-            self.mission._end(t_s, "superseded", "mission upload superseded by a newer one")
+            self.mission._end(t_s, "superseded", f"{self.mission.label} superseded by a newer one")
         self.mission = mission
         self._send_step(mission, now_s)
 
@@ -198,17 +200,17 @@ class MissionUpload:
         if result == mavlink2.MAV_MISSION_ACCEPTED and mission.max_seq_requested == mission.count - 1:
             mission._end(t_s, "accepted")
         elif result == mavlink2.MAV_MISSION_ACCEPTED:
-            mission._end(t_s, "refused", f"mission upload: vehicle acknowledged after asking for "
+            mission._end(t_s, "refused", f"{mission.label}: vehicle acknowledged after asking for "
                                          f"{mission.max_seq_requested + 1} of {mission.count} items")
         else:
-            mission._end(t_s, "refused", f"mission upload refused: {mission_result_name(result)}")
+            mission._end(t_s, "refused", f"{mission.label} refused: {mission_result_name(result)}")
 
     def service(self, now_s: float, t_s: float) -> None:
         """Re-send the last step when due; give up after `max_tries` sends without progress."""
         mission = self.mission
         if mission is not None and mission._due(now_s):
             if mission._timed_out():
-                mission._end(t_s, "timed_out", f"mission upload: no answer after {mission.tries} tries: timed out")
+                mission._end(t_s, "timed_out", f"{mission.label}: no answer after {mission.tries} tries: timed out")
                 self.mission = None
             else:
                 self._send_step(mission, now_s)

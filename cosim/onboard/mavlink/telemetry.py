@@ -170,7 +170,15 @@ class MissionProgress:
     t_s: float
     seq: int
     reached: bool                      # True: MISSION_ITEM_REACHED; False: MISSION_CURRENT
-    total: int | None
+    total: int | None                  # items the vehicle holds (None: not said; PX4 sends UINT16_MAX for none)
+    state: int | None = None           # MISSION_CURRENT.mission_state (MAVLink 2 extension), None: not sent / UNKNOWN
+
+    @property
+    def no_mission(self) -> bool:
+        """The vehicle says it holds no mission it would fly (MISSION_STATE_NO_MISSION). PX4 says so
+        for a mission it took (MISSION_ACK ACCEPTED) and then found infeasible: its navigator's
+        `mission_result.valid` is false."""
+        return self.state == MISSION_STATE_NO_MISSION
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,6 +186,20 @@ class StatusText:
     t_s: float
     severity: int
     text: str
+
+    @property
+    def rejects_mission(self) -> bool:
+        """The text says the vehicle will not fly its mission (see `mission_rejection`)."""
+        return mission_rejection(self.text)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleRestart:
+    """The vehicle's boot clock went back: it restarted (made by the link, not decoded from one message).
+    `t_s` is on the link's continuous vehicle clock (see `Link`), the boot times are the vehicle's own."""
+    t_s: float
+    previous_boot_s: float             # the highest time_boot_ms seen before, s
+    boot_s: float                      # the time_boot_ms that went back, s
 
 
 @dataclass(frozen=True, slots=True)
@@ -190,7 +212,20 @@ class ParamValue:
 
 
 TelemetryEvent = (Heartbeat | ModeChange | Position | GpsRaw | Attitude | VfrHud | Battery | Wind
-                  | SystemTime | CommandAck | MissionProgress | StatusText | ParamValue)
+                  | SystemTime | CommandAck | MissionProgress | StatusText | ParamValue | VehicleRestart)
+
+MISSION_STATE_NAMES = {0: "UNKNOWN", 1: "NO_MISSION", 2: "NOT_STARTED", 3: "ACTIVE", 4: "PAUSED", 5: "COMPLETE"}
+MISSION_STATE_NO_MISSION = 1  # MAVLink MISSION_STATE
+# STATUSTEXT phrases of a vehicle refusing to fly the mission it holds (lower case). PX4's navigator:
+# "Mission rejected: Landing waypoint/pattern required", "... Takeoff waypoint required", ...
+# (FeasibilityChecker.cpp), "Geofence violation for waypoint 3" (mission_feasibility_checker.cpp).
+MISSION_REJECTION_PHRASES = ("mission rejected", "mission invalid", "geofence violation for waypoint")
+
+
+def mission_rejection(text: str) -> bool:
+    """Does a STATUSTEXT say the vehicle rejects its mission?"""
+    low = text.lower()
+    return any(phrase in low for phrase in MISSION_REJECTION_PHRASES)
 
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -198,11 +233,12 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
 _UNIX_EPOCH_THRESHOLD_US = 10**15  # a time_usec above this (~31 years) is UNIX time, not boot time
 
 
-def message_time_s(msg, t_now_s: float) -> float:
-    """The vehicle time a message is stamped with: its time_boot_ms, else `t_now_s`."""
+def message_time_s(msg, t_now_s: float, boot_offset_s: float = 0.0) -> float:
+    """The vehicle time a message is stamped with: its time_boot_ms (+ `boot_offset_s`, the link's
+    shift that keeps its clock running on across a vehicle restart), else `t_now_s`."""
     ms = getattr(msg, "time_boot_ms", None)
     if ms is not None:
-        return ms / 1000.0
+        return ms / 1000.0 + boot_offset_s
     return t_now_s
 
 
@@ -210,9 +246,9 @@ def _opt(value, scale: float, invalid) -> float | None:
     return None if value == invalid else value * scale
 
 
-def _usec_time_s(time_usec: int, t_now_s: float) -> float:
-    """A time_usec field on the vehicle clock: boot time as given; UNIX time or 0 -> `t_now_s`."""
-    return t_now_s if time_usec > _UNIX_EPOCH_THRESHOLD_US or time_usec == 0 else time_usec * 1e-6
+def _usec_time_s(time_usec: int, t_now_s: float, boot_offset_s: float = 0.0) -> float:
+    """A time_usec field on the vehicle clock: boot time (+ the link's offset); UNIX time or 0 -> `t_now_s`."""
+    return t_now_s if time_usec > _UNIX_EPOCH_THRESHOLD_US or time_usec == 0 else time_usec * 1e-6 + boot_offset_s
 
 
 # A pack above this is not on a small UAV (16S LiPo is 67 V full); MAVLink's fields would allow far more.
@@ -267,33 +303,34 @@ def _battery(msg, t_s: float) -> Battery:
     return Battery(t_s, kind, voltage, current, remaining, consumed, energy, tuple(bad))
 
 
-def _wind_cov(msg, t_now_s: float) -> Wind | None:
+def _wind_cov(msg, t_now_s: float, boot_offset_s: float) -> Wind | None:
     """WIND_COV: wind_x / wind_y are the velocity the air moves at (north, east; NED), i.e.
     towards where it blows; WIND's direction is where it comes FROM. NaN: unknown -> None."""
     north, east, down = msg.wind_x, msg.wind_y, msg.wind_z
     if not (math.isfinite(north) and math.isfinite(east)):
         return None
     from_deg = math.degrees(math.atan2(-east, -north)) % 360.0  # as ArduPilot computes WIND.direction
-    return Wind(_usec_time_s(msg.time_usec, t_now_s), from_deg, math.hypot(north, east),
+    return Wind(_usec_time_s(msg.time_usec, t_now_s, boot_offset_s), from_deg, math.hypot(north, east),
                 down if math.isfinite(down) else None, "WIND_COV")
 
 
-def decode(msg, t_now_s: float) -> TelemetryEvent | None:
+def decode(msg, t_now_s: float, boot_offset_s: float = 0.0) -> TelemetryEvent | None:
     """One pymavlink message -> a typed event, or None if it is not telemetry we surface.
 
-    `t_now_s` is the latest vehicle time known, for messages without time_boot_ms.
+    `t_now_s` is the latest vehicle time known, for messages without time_boot_ms;
+    `boot_offset_s` is added to the vehicle's boot-time stamps (the link's, after a restart).
     HEARTBEAT is decoded to `Heartbeat` (mode changes are detected by the link,
     which knows the previous mode).
     """
     kind = msg.get_type()
-    t_s = message_time_s(msg, t_now_s)
+    t_s = message_time_s(msg, t_now_s, boot_offset_s)
     if kind == "GLOBAL_POSITION_INT":
         return Position(t_s, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3,
                         (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01),
                         None if msg.hdg == 65535 else msg.hdg * 0.01)
     if kind == "GPS_RAW_INT":
         # ArduPilot stamps GPS_RAW_INT with UNIX time; our simulator with boot time.
-        t_gps = _usec_time_s(msg.time_usec, t_now_s)
+        t_gps = _usec_time_s(msg.time_usec, t_now_s, boot_offset_s)
         h_acc = getattr(msg, "h_acc", 0)
         v_acc = getattr(msg, "v_acc", 0)
         return GpsRaw(t_gps, msg.fix_type, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
@@ -310,13 +347,15 @@ def decode(msg, t_now_s: float) -> TelemetryEvent | None:
     if kind == "WIND":
         return Wind(t_s, msg.direction % 360.0, msg.speed, msg.speed_z)
     if kind == "WIND_COV":
-        return _wind_cov(msg, t_now_s)
+        return _wind_cov(msg, t_now_s, boot_offset_s)
     if kind == "SYSTEM_TIME":
         return SystemTime(t_s, msg.time_unix_usec)
     if kind == "COMMAND_ACK":
         return CommandAck(t_s, msg.command, msg.result, MAV_RESULT_NAMES.get(msg.result, str(msg.result)))
     if kind == "MISSION_CURRENT":
-        return MissionProgress(t_s, msg.seq, False, getattr(msg, "total", 0) or None)
+        total = getattr(msg, "total", 0)
+        state = getattr(msg, "mission_state", 0)  # 0: MISSION_STATE_UNKNOWN (or a MAVLink 1 sender)
+        return MissionProgress(t_s, msg.seq, False, None if total in (0, 65535) else total, state or None)
     if kind == "MISSION_ITEM_REACHED":
         return MissionProgress(t_s, msg.seq, True, None)
     if kind == "STATUSTEXT":
