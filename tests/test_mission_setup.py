@@ -61,6 +61,7 @@ class FakePlane:
         self.command_msgs: list = []           # each COMMAND_LONG received
         self.heartbeats: list[float] = []      # vehicle time of each companion HEARTBEAT received
         self.boot_at = 0.0                     # clock reading of the last boot (reboot() sets it)
+        self.pos_period_s = 0.25               # GLOBAL_POSITION_INT period (its time_boot_ms: the vehicle clock)
         self._items: list | None = None
         self._count = 0
 
@@ -100,7 +101,7 @@ class FakePlane:
             self.mav.send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                     base, INITIALISING if booting else self.mode, state))
         if t >= self.next_pos_s:
-            self.next_pos_s += 0.25
+            self.next_pos_s += self.pos_period_s
             up = 80.0 if self.airborne else 0.0
             lat, lon, alt = HOME
             self.mav.send(self.mav.global_position_int_encode(int(round(t * 1000)), int(round(lat * 1e7)),

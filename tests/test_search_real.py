@@ -15,6 +15,7 @@ boot) does. Every wait is on the vehicle's clock.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -197,8 +198,11 @@ def test_parameter_changes_that_never_fix_it_end_after_the_reupload_limit(config
     assert len(rig.plane.uploads) == REUPLOADS + 1 and LAND_TEXT in m.failures[-1]
 
 
-def _heartbeats_per_link_second(rate: float, config, seconds: float = 20.0) -> tuple[float, float]:
-    rig = Rig(config, rate=rate, airborne=True).run(seconds)
+def _heartbeats_per_link_second(rate: float, config, seconds: float = 20.0,
+                                pos_period_s: float = 0.25) -> tuple[float, float]:
+    rig = Rig(config, rate=rate, airborne=True)
+    rig.plane.pos_period_s = pos_period_s
+    rig.run(seconds)
     hb = [t for t in rig.plane.heartbeats if t >= 5.0 * rate]   # past the first seconds
     gaps = [b - a for a, b in zip(hb, hb[1:])]
     return len(hb) / (seconds - 5.0), max(gaps)
@@ -212,6 +216,12 @@ def test_heartbeats_follow_the_vehicle_clock(config, rate):
     assert per_link_s == pytest.approx(rate, rel=0.25)
     if rate == 1.0:
         assert per_link_s == pytest.approx(1.0, abs=0.07)   # ... and no more when the clocks agree
+
+
+def test_sparse_vehicle_stamps_are_carried_forward_not_taken_for_a_faster_clock(config):
+    # Stamps 1.4 s apart on a vehicle at the link's pace: read alone, the clock would seem to jump ahead.
+    per_link_s, _ = _heartbeats_per_link_second(1.0, config, seconds=30.0, pos_period_s=1.4)
+    assert per_link_s == pytest.approx(1.0, abs=0.05)
 
 
 def test_a_vehicle_clock_slower_than_the_link_still_gets_heartbeats_on_the_link_clock(config):
@@ -324,3 +334,31 @@ def test_mission_current_decodes_mission_state_and_statustext_rejections():
     assert not ev.no_mission and ev.total == 7
     assert tm.decode(wire(mav.statustext_encode(2, LAND_TEXT.encode())), 3.0).rejects_mission
     assert not tm.decode(wire(mav.statustext_encode(2, b"PreArm: Waiting for RC")), 3.0).rejects_mission
+
+
+def test_search_summaries_run_on_mission_time_and_carry_the_error_when_the_truth_is_known(tmp_path):
+    from types import SimpleNamespace
+
+    from cosim.app.search import device_summaries
+    from cosim.scenario import load_scenario
+    from tests.test_cosim import SMALL
+
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    scenario = load_scenario(p)
+    mac = scenario.devices[0].mac
+    est = SimpleNamespace(east_m=400.0, north_m=180.0, n_measurements=12, converged=True)
+    mission = SimpleNamespace(   # the scan started at 1000 s of the autopilot's boot clock
+        t_start_s=1000.0, t_end_search_s=1100.0, link=SimpleNamespace(vehicle_time_s=1150.0),
+        planner=SimpleNamespace(estimates={mac: est}), estimate_history=[(1035.0, mac, 400.0, 180.0)],
+        first_fix_t_s={mac: 1035.0}, frames_kept={mac: 20})
+    truth = [(420.0, 180.0, 0.0)]
+    devices, evt = device_summaries(mission, scenario, truth)
+    d = devices[0]
+    assert d["error_m"] == pytest.approx(20.0) and d["time_to_fix_s"] == pytest.approx(35.0)
+    guess = math.hypot(300.0 - 420.0, 300.0 - 180.0)   # the area's centre, before the first estimate
+    assert [t for t, _ in evt] == [float(t) for t in range(0, 101, 10)]
+    assert [e for t, e in evt if t < 35.0] == pytest.approx([guess] * 4, abs=0.01)
+    assert [e for t, e in evt if t >= 35.0] == pytest.approx([20.0] * 7, abs=0.01)
+    unknown, none = device_summaries(mission, scenario, None)   # pcap / iface: no truth, no errors
+    assert none is None and "error_m" not in unknown[0] and unknown[0]["n_frames"] == 20

@@ -6,7 +6,8 @@
   It speaks no MAVLink and reads no capture: it takes numbers and gives decisions.
 
 At this level: `mission.py` (the loop that joins the three), `navfilter.py`
-(the filterpy position filter) and `energy.py` (the way home and the reserve).
+(the filterpy position filter), `energy.py` (the way home and the reserve) and
+`battery_watch.py` (power, energy and whose pack, from the battery telemetry).
 Each room may import the shared records (`cosim.frames`, `cosim.geo`,
 `cosim.errors`); `mavlink/`, `radio/` and `locate/` never import each other.
 """

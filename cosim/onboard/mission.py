@@ -56,11 +56,9 @@ Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
 against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
-plus the reserve. The pack is the scenario's (`capacity_wh`) unless the
-vehicle's own telemetry says otherwise: once its remaining percentage has
-fallen CAPACITY_MIN_DROP_PCT points, energy used over fraction used gives its
-pack's size, and one more than CAPACITY_MISMATCH off the scenario's replaces it
-(`battery_source` 'vehicle telemetry', else 'scenario battery'). Battery values
+plus the reserve (`BatteryWatch`: the power, the energy used and left, and whose
+pack - the scenario's, or the vehicle's own where its telemetry shows another;
+`battery_source`). Battery values
 the telemetry finds impossible (PX4's own simulated battery: negative current
 and charge) arrive as None, so such a vehicle is treated as one without battery
 telemetry: no power estimate, no reserve rule; `link.impossible` counts them
@@ -70,7 +68,6 @@ for the run's summary.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -79,7 +76,8 @@ import numpy as np
 
 from cosim.geo import GeoOrigin, great_circle_m
 from cosim.onboard.mavlink import telemetry as tm
-from cosim.onboard.energy import CAPACITY_MISMATCH, ReserveRule, pack_capacity_wh, wind_to_en
+from cosim.onboard.battery_watch import BatteryWatch
+from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
@@ -121,11 +119,8 @@ SPEED_MODES = ("AUTO", "GUIDED", "AUTO.MISSION", "AUTO.LOITER")
 # STATUSTEXT at this severity or worse (MAV_SEVERITY_WARNING = 4) is reported before the launch
 # (ArduPlane's "PreArm: ..." reasons, "Only 0 items are supported").
 REPORT_SEVERITY = 4
-# The reserve rule wants means, not one gust: the electrical power is the slope of the
-# autopilot's energy counter (BATTERY_STATUS) over this window (a 1 Hz sample of V * I
-# misses the current's spikes and read 20 % low), the wind an average over WIND_TAU_S.
-POWER_WINDOW_S = 60.0
-POWER_TAU_S = 30.0  # smoothing of V * I when the autopilot reports no energy counter
+# The reserve rule wants means, not one gust: the wind is an average over WIND_TAU_S
+# (the power one over a window, see battery_watch.py).
 WIND_TAU_S = 60.0
 
 
@@ -210,12 +205,7 @@ class Mission:
         self._wind_en = (0.0, 0.0)
         self._t_wind_s: float | None = None
         self._airspeed_mps = config.airspeed_mps
-        self._power_w: float | None = None
-        self._energy_hist: deque[tuple[float, float]] = deque()  # (t_s, energy consumed J)
-        self._t_power_s: float | None = None
-        self._energy_used_wh = 0.0
-        self._remaining_wh = config.capacity_wh
-        self._battery_pct: float | None = None
+        self.battery = BatteryWatch(config.capacity_wh, self.report)
         self._home_en = config.home_en
         self._reserve_inputs: tuple | None = None  # what the reserve rule last saw
         self._home_seen = None  # the link's home the last _home_en was converted from
@@ -247,9 +237,6 @@ class Mission:
         self._t_progress_s: float | None = None
         self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
         self._speed_pending: list = []
-        self.battery_source = "scenario battery"  # or 'vehicle telemetry'
-        self.capacity_wh = config.capacity_wh     # the pack the reserve rule uses
-        self._pack_first: tuple[float, float] | None = None  # (energy used Wh, remaining %) first seen
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -340,8 +327,8 @@ class Mission:
             gs = math.hypot(vn, ve)
             self.logs.track.row((f"{ev.t_s:.3f}", f"{ev.lat_deg:.7f}", f"{ev.lon_deg:.7f}", f"{ev.alt_m:.2f}",
                                  f"{e:.2f}", f"{n:.2f}", f"{up:.2f}", f"{gs:.2f}", f"{self._airspeed_mps:.2f}",
-                                 self.link.mode or "", "" if self._battery_pct is None else f"{self._battery_pct:.0f}",
-                                 f"{self._energy_used_wh:.4f}", self.phase))
+                                 self.link.mode or "", "" if self.battery.pct is None else f"{self.battery.pct:.0f}",
+                                 f"{self.battery.energy_used_wh:.4f}", self.phase))
 
     def _on_wind(self, ev: tm.Wind) -> None:
         w = wind_to_en(ev.speed_mps, ev.from_deg)
@@ -353,68 +340,8 @@ class Mission:
         self._t_wind_s = ev.t_s
 
     def _on_battery(self, ev: tm.Battery) -> None:
-        if ev.energy_consumed_j is not None and ev.remaining_pct is not None:
-            self._check_pack(ev.energy_consumed_j / 3600.0, ev.remaining_pct)
-        if self.battery_source == "vehicle telemetry":
-            self._on_battery_of_vehicle(ev)
-            return
-        if ev.energy_consumed_j is not None:
-            hist = self._energy_hist
-            hist.append((ev.t_s, ev.energy_consumed_j))
-            while len(hist) > 2 and hist[1][0] <= ev.t_s - POWER_WINDOW_S:
-                hist.popleft()
-            span_s = hist[-1][0] - hist[0][0]
-            if span_s >= POWER_WINDOW_S / 4:
-                self._power_w = (hist[-1][1] - hist[0][1]) / span_s
-        elif ev.voltage_v is not None and ev.current_a is not None and ev.source == "SYS_STATUS" \
-                and not self._energy_hist:
-            p = ev.voltage_v * ev.current_a
-            if self._power_w is None:
-                self._power_w = p
-            else:
-                a = min(1.0, max(0.0, ev.t_s - self._t_power_s) / POWER_TAU_S)
-                self._power_w += a * (p - self._power_w)
-            self._t_power_s = ev.t_s
-        if ev.energy_consumed_j is not None:
-            self._energy_used_wh = ev.energy_consumed_j / 3600.0
-            self._remaining_wh = self.config.capacity_wh - self._energy_used_wh
-        elif ev.remaining_pct is not None and ev.source == "SYS_STATUS":
-            self._remaining_wh = self.config.capacity_wh * ev.remaining_pct / 100.0
-            self._energy_used_wh = self.config.capacity_wh - self._remaining_wh
-        if ev.remaining_pct is not None:
-            self._battery_pct = ev.remaining_pct
-
-    def _check_pack(self, used_wh: float, remaining_pct: float) -> None:
-        """Take the vehicle's pack when its telemetry shows one clearly not the scenario's."""
-        if self._pack_first is None:
-            self._pack_first = (used_wh, remaining_pct)
-            return
-        if self.battery_source == "vehicle telemetry":
-            return
-        cap = pack_capacity_wh(self._pack_first, (used_wh, remaining_pct))
-        scenario_wh = self.config.capacity_wh
-        if cap is None or abs(cap - scenario_wh) <= CAPACITY_MISMATCH * scenario_wh:
-            return
-        self.battery_source = "vehicle telemetry"
-        self.capacity_wh = self.reserve.capacity_wh = cap
-        self.report(f"the vehicle's own battery telemetry says its pack holds {cap:.1f} Wh "
-                    f"({used_wh - self._pack_first[0]:.2f} Wh used for {self._pack_first[1] - remaining_pct:g} % "
-                    f"of it), not the scenario's {scenario_wh:g} Wh: the reserve rule uses the vehicle's pack")
-
-    def _on_battery_of_vehicle(self, ev: tm.Battery) -> None:
-        """The vehicle's pack: its remaining % of the size its telemetry gave (see _check_pack)."""
-        if ev.energy_consumed_j is not None:
-            self._energy_used_wh = ev.energy_consumed_j / 3600.0
-            hist = self._energy_hist
-            hist.append((ev.t_s, ev.energy_consumed_j))
-            while len(hist) > 2 and hist[1][0] <= ev.t_s - POWER_WINDOW_S:
-                hist.popleft()
-            span_s = hist[-1][0] - hist[0][0]
-            if span_s >= POWER_WINDOW_S / 4:
-                self._power_w = (hist[-1][1] - hist[0][1]) / span_s
-        if ev.remaining_pct is not None:
-            self._remaining_wh = self.capacity_wh * ev.remaining_pct / 100.0
-            self._battery_pct = ev.remaining_pct
+        if self.battery.on_battery(ev):  # the vehicle's own pack replaces the scenario's
+            self.reserve.capacity_wh = self.battery.capacity_wh
 
     # ------------------------------------------------------------------ phases
     def _latlon(self, east_m: float, north_m: float) -> tuple[float, float]:
@@ -460,8 +387,8 @@ class Mission:
         self._fail("home_far", f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d_km:,.1f} km from the scenario's "
                                f"origin ({c.origin.lat_deg:.6f}, {c.origin.lon_deg:.6f}), more than {m:g} m outside "
                                f"its {c.area.width_m:g} x {c.area.height_m:g} m area: the scan would be flown there. "
-                               f"Set the autopilot's home at the area (SITL: start it there, e.g. ArduPilot "
-                               f"--home / -L, PX4 PX4_HOME_LAT/PX4_HOME_LON) or the scenario's area.origin at the "
+                               f"Start the autopilot at the area (ArduPilot SITL: sim_vehicle.py -l LAT,LON,ALT,HDG; "
+                               f"PX4 SITL: PX4_HOME_LAT, PX4_HOME_LON) or set the scenario's area.origin at the "
                                f"vehicle's home")
         return True
 
@@ -706,8 +633,9 @@ class Mission:
         t = self._t_s
         if self.planner.phase == "search" and self.phase == "scan":
             self.phase = "search"
+        battery = self.battery
         self.planner.on_flight_state(wind_en=self._wind_en, airspeed_mps=self.config.airspeed_mps,
-                                     remaining_wh=self._remaining_wh, power_w=self._power_w,
+                                     remaining_wh=battery.remaining_wh, power_w=battery.power_w,
                                      home_en=self._home_en, reserve_wh=self.reserve.reserve_wh)
         decision = self.planner.decide(t)
         self._record_estimates(t)
@@ -720,15 +648,15 @@ class Mission:
             self._end_search(decision.reason)
             return
         self._snapshot(t)
-        if self._position is None or self._power_w is None:
+        if self._position is None or battery.power_w is None:
             return
         # The rule is a pure function of these; telemetry changes them a few times a second.
-        inputs = (self._remaining_wh, self._position, self._home_en, self._wind_en, self._power_w)
+        inputs = (battery.remaining_wh, self._position, self._home_en, self._wind_en, battery.power_w)
         if inputs == self._reserve_inputs:
             return
         self._reserve_inputs = inputs
-        if self.reserve.must_return(self._remaining_wh, self._position[:2], self._home_en, self.config.airspeed_mps,
-                                    self._wind_en, self._power_w):
+        if self.reserve.must_return(battery.remaining_wh, self._position[:2], self._home_en,
+                                    self.config.airspeed_mps, self._wind_en, battery.power_w):
             self._snapshot(t, final=True)
             self._end_search("battery_reserve")
 
@@ -810,15 +738,24 @@ class Mission:
     # ----------------------------------------------------------------- status
     @property
     def energy_used_wh(self) -> float:
-        return self._energy_used_wh
+        return self.battery.energy_used_wh
 
     @property
     def remaining_wh(self) -> float:
-        return self._remaining_wh
+        return self.battery.remaining_wh
 
     @property
     def power_w(self) -> float | None:
-        return self._power_w
+        return self.battery.power_w
+
+    @property
+    def battery_source(self) -> str:
+        """Whose pack the reserve rule uses: 'scenario battery' or 'vehicle telemetry'."""
+        return self.battery.source
+
+    @property
+    def capacity_wh(self) -> float:
+        return self.battery.capacity_wh
 
     @property
     def wind_en(self) -> tuple[float, float]:
