@@ -36,9 +36,10 @@ scan again (after MISSION_CLEAR_ALL: PX4 checks a mission again only when it
 changes) once the vehicle's parameters change (a PARAM_VALUE burst, settled
 for PARAM_SETTLE_S) or once it has restarted (`VehicleRestart`: its readiness
 is awaited first), at most REUPLOADS times; a vehicle that reports a mission
-it will fly again (any other mission_state) resumes the scan. Still rejected
-`rejected_timeout_s` after the last rejection, or after the last re-upload,
-it ends as mission_rejected with the vehicle's reason.
+it will fly again (any other mission_state) resumes the scan. It ends as
+mission_rejected, with the vehicle's reason, when nothing changes within
+`rejected_timeout_s` (vehicle time) of a rejection, or when the vehicle
+rejects the last of the REUPLOADS re-uploads too.
 
 `report(text)` (default: nothing) hears, as it happens, what the mission waits
 for, what it uploads, each refusal, rejection and retry, the launch and every
