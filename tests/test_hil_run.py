@@ -157,3 +157,19 @@ def test_speed_with_a_hitl_board_is_refused(tmp_path, capsys):
     rc = cosim_main(["hil", "px4", SCENARIO, "--serial", "/dev/ttyACM0", "--speed", "1", "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "--speed" in err and "real time" in err
+
+
+def test_sigterm_while_the_mission_starts_still_writes_the_summary(tmp_path, monkeypatch, capsys):
+    import cosim.app.hil_mission as hil_mission
+    from cosim.app.hil import Terminated
+
+    def terminated_while_connecting(*args, **kwargs):
+        raise Terminated()  # what sigterm_as_interrupt raises in the main thread
+
+    monkeypatch.setattr(hil_mission, "start_mission", terminated_while_connecting)
+    out = tmp_path / "run"
+    rc = cosim_main(["hil", "ardupilot", SCENARIO, "--airborne", "--mission", "--port", str(_free_udp_port()),
+                     "--out", str(out)])
+    assert rc == 128 + signal.SIGTERM
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ended"] == "terminated" and summary["bridge"]["frames"] == 0

@@ -269,22 +269,25 @@ def _run(args) -> int:
         raise UserError(str(exc)) from None
     track = TrackLog(out / "track.csv")
     mission = None
-    if args.mission:
-        from cosim.app.hil_mission import start_mission
-
-        url = args.mission_connect or _default_mission_url(args.firmware, args.instance)
-        mission = start_mission(world, url, out / "mission", scenario, open_timeout_s=args.mission_connect_timeout)
     ended, error = "duration", None
     wall0 = time.monotonic()
-    print(f"cosim hil {args.firmware}: {scenario.name} waiting for the autopilot on "
-          f"{_where(args, bridge)}; run folder {out}", flush=True)
 
     def on_frame(w):
         track(w, bridge.demand)
         if mission is not None:
             mission.record(w)
 
+    # From here on, however the run ends (a SIGTERM while the mission still connects, too),
+    # summary.json is written.
     try:
+        if args.mission:
+            from cosim.app.hil_mission import start_mission
+
+            url = args.mission_connect or _default_mission_url(args.firmware, args.instance)
+            mission = start_mission(world, url, out / "mission", scenario,
+                                    open_timeout_s=args.mission_connect_timeout)
+        print(f"cosim hil {args.firmware}: {scenario.name} waiting for the autopilot on "
+              f"{_where(args, bridge)}; run folder {out}", flush=True)
         if args.firmware == "ardupilot":
             bridge.serve(duration_s=args.duration, idle_timeout_s=args.timeout, on_frame=on_frame,
                          connect_timeout_s=args.connect_timeout)
