@@ -8,29 +8,76 @@ Everything is driven by the vehicle's clock (`link.vehicle_time_s`, from the
 autopilot's `time_boot_ms`); nothing here reads the wall clock, so the same
 code runs lock-stepped against the simulation and against a real autopilot.
 
-Phases: connect (first HEARTBEAT) -> setup (telemetry rates, upload the scan
-as a mission) -> scan (AUTO) -> search (each planner decision becomes a
-DO_REPOSITION circle) -> return (RTL, until the aircraft is back over home)
--> done. The mission ends the search with `terminated` = converged | budget |
-battery_reserve | link_lost.
+Phases: connect (first HEARTBEAT; ask for the telemetry rates) -> wait (until
+the vehicle is ready: past its boot, home known, a position seen; see
+`Link.not_ready_for_mission`; home within `home_margin_m` of the scenario's
+area) -> setup (upload the scan as a mission - after a NAV_TAKEOFF when the
+aircraft is on the ground -, retried while ArduPlane answers
+MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner decision
+becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is back
+over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
+search ends converged | budget | battery_reserve (then RTL); the mission stops
+without flying the search on link_lost (no HEARTBEAT for LINK_TIMEOUT_S),
+not_ready (not ready within `ready_timeout_s`), home_far (the vehicle's home
+is not at the scenario's area: the scan would be flown wherever home is),
+mission_refused (the vehicle answered the upload with an error, NO_SPACE
+after NO_SPACE_TRIES tries), mission_timeout (it never finished the upload
+protocol), mode_refused (AUTO refused) or mission_rejected (see below).
+`failures` keeps each problem's sentence.
+
+Rejected missions. PX4 takes an upload (MISSION_ACK ACCEPTED) and only then
+checks it: one it finds infeasible (its fixed-wing default wants a landing in
+every mission: "Mission rejected: Landing waypoint/pattern required") it keeps
+but never flies, and says so in MISSION_CURRENT.mission_state = NO_MISSION and
+in a STATUSTEXT (sent only where a ground station shares the link). Either,
+after an accepted upload and before the scan has reached an item, puts the
+mission in phase rejected: it reports the vehicle's reason, and uploads the
+scan again (after MISSION_CLEAR_ALL: PX4 checks a mission again only when it
+changes) once the vehicle's parameters change (a PARAM_VALUE burst, settled
+for PARAM_SETTLE_S) or once it has restarted (`VehicleRestart`: its readiness
+is awaited first), at most REUPLOADS times; a vehicle that reports a mission
+it will fly again (any other mission_state) resumes the scan. It ends as
+mission_rejected, with the vehicle's reason, when nothing changes within
+`rejected_timeout_s` (vehicle time) of a rejection, or when the vehicle
+rejects the last of the REUPLOADS re-uploads too.
+
+`report(text)` (default: nothing) hears, as it happens, what the mission waits
+for, what it uploads, each refusal, rejection and retry, the launch and every
+ending, and every PROGRESS_PERIOD_S of vehicle time a progress line (phase,
+mission item - and how long it has not moved -, frames, estimate, energy); the
+commands pass one that prints to stderr.
+
+Airspeed. With `command_airspeed` the scenario's airspeed is commanded
+(MAV_CMD_DO_CHANGE_SPEED) when the scan starts and again at every later entry
+into AUTO or GUIDED (ArduPlane forgets it at each mode change). `cosim search`
+and `cosim hil --mission` set it; `cosim run` does not (the simulated autopilot
+cruises at the scenario's airspeed already, and its runs stay byte-identical).
 
 Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
-against the cost of flying home into the reported wind plus the reserve.
+against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
+plus the reserve (`BatteryWatch`: the power, the energy used and left, and whose
+pack - the scenario's, or the vehicle's own where its telemetry shows another;
+`battery_source`). Battery values
+the telemetry finds impossible (PX4's own simulated battery: negative current
+and charge) arrive as None, so such a vehicle is treated as one without battery
+telemetry: no power estimate, no reserve rule; `link.impossible` counts them
+for the run's summary.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from cosim.geo import GeoOrigin
+from cosim.geo import GeoOrigin, great_circle_m
 from cosim.onboard.mavlink import telemetry as tm
+from cosim.onboard.battery_watch import BatteryWatch
 from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
@@ -38,7 +85,11 @@ from cosim.onboard.navfilter import NavFilter
 from cosim.onboard.locate.bayes_planner import BayesParams, BayesPlanner
 from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
-TERMINATIONS = ("converged", "budget", "battery_reserve", "link_lost")
+SEARCH_ENDINGS = ("converged", "budget", "battery_reserve")  # the search ran: the aircraft is sent home (RTL)
+# The mission stops without an RTL: the link is gone, or the search never began.
+STOPS = ("link_lost", "not_ready", "home_far", "mission_refused", "mission_timeout", "mode_refused",
+         "mission_rejected")
+TERMINATIONS = (*SEARCH_ENDINGS, *STOPS)
 
 # Seconds without a vehicle HEARTBEAT (on the link clock) before the link counts as lost.
 LINK_TIMEOUT_S = 5.0
@@ -46,11 +97,31 @@ LINK_TIMEOUT_S = 5.0
 HOME_REACHED_MARGIN_M = 40.0
 # Give up waiting for the aircraft to come home after this long (s of vehicle time).
 RETURN_TIMEOUT_S = 600.0
-# The reserve rule wants means, not one gust: the electrical power is the slope of the
-# autopilot's energy counter (BATTERY_STATUS) over this window (a 1 Hz sample of V * I
-# misses the current's spikes and read 20 % low), the wind an average over WIND_TAU_S.
-POWER_WINDOW_S = 60.0
-POWER_TAU_S = 30.0  # smoothing of V * I when the autopilot reports no energy counter
+# Before the upload (seconds of vehicle time): ask again for HOME_POSITION this often while it is unknown.
+HOME_REQUEST_PERIOD_S = 5.0
+# ArduPlane answers MAV_MISSION_NO_SPACE while its mission storage is not set up (at boot):
+# try the upload this many times in all, this far apart (vehicle time).
+NO_SPACE_TRIES = 10
+NO_SPACE_RETRY_S = 2.0
+# After an accepted upload, PX4 checks the mission at once, but a MISSION_CURRENT sent meanwhile
+# still describes the old one: NO_MISSION means rejected only this long after the ACK (vehicle s).
+MISSION_CHECK_GRACE_S = 3.0
+# A rejected mission is uploaded again this many times at most (after parameter changes, restarts).
+REUPLOADS = 5
+# Upload again this long (vehicle s) after the last PARAM_VALUE of a burst (a parameter file loads many).
+PARAM_SETTLE_S = 3.0
+# A progress line every this many vehicle seconds. It says so when the scan has made no
+# progress (no new mission item, not STALL_MOVE_M flown) for STALL_S.
+PROGRESS_PERIOD_S = 30.0
+STALL_S = 60.0
+STALL_MOVE_M = 50.0
+# Modes ArduPlane (and PX4) fly a commanded airspeed in; ArduPlane resets it on entering any mode.
+SPEED_MODES = ("AUTO", "GUIDED", "AUTO.MISSION", "AUTO.LOITER")
+# STATUSTEXT at this severity or worse (MAV_SEVERITY_WARNING = 4) is reported before the launch
+# (ArduPlane's "PreArm: ..." reasons, "Only 0 items are supported").
+REPORT_SEVERITY = 4
+# The reserve rule wants means, not one gust: the wind is an average over WIND_TAU_S
+# (the power one over a window, see battery_watch.py).
 WIND_TAU_S = 60.0
 
 
@@ -80,6 +151,12 @@ class MissionConfig:
     snapshot_times_s: tuple[float, ...] = (305.0, 532.0)  # the paper's 5:05 and 8:52; the end is added
     snapshot_grid: int = 50
     bayes: BayesParams | None = None  # the Bayesian locator (planner.method: bayes); None: the paper's GP-EI
+    takeoff_alt_m: float = 30.0  # NAV_TAKEOFF height above home for a ground start (at most alt_m)
+    ready_timeout_s: float = 300.0  # vehicle seconds to wait for a ready vehicle before giving up
+    rejected_timeout_s: float = 600.0  # vehicle seconds a rejected mission waits for a fix (parameters, restart)
+    # The vehicle's home may lie this far outside the area (as the scenario's own flight.home_en may).
+    home_margin_m: float = 2000.0
+    command_airspeed: bool = False  # DO_CHANGE_SPEED to airspeed_mps (see the module docstring)
 
 
 @dataclass
@@ -99,8 +176,9 @@ class Mission:
     """See the module docstring."""
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
-                 rng: np.random.Generator):
+                 rng: np.random.Generator, report: Callable[[str], None] | None = None):
         self.link = link
+        self.report = report if report is not None else _quiet
         self.frames = frames
         self.config = config
         self.logs = logs
@@ -128,12 +206,7 @@ class Mission:
         self._wind_en = (0.0, 0.0)
         self._t_wind_s: float | None = None
         self._airspeed_mps = config.airspeed_mps
-        self._power_w: float | None = None
-        self._energy_hist: deque[tuple[float, float]] = deque()  # (t_s, energy consumed J)
-        self._t_power_s: float | None = None
-        self._energy_used_wh = 0.0
-        self._remaining_wh = config.capacity_wh
-        self._battery_pct: float | None = None
+        self.battery = BatteryWatch(config.capacity_wh, self.report)
         self._home_en = config.home_en
         self._reserve_inputs: tuple | None = None  # what the reserve rule last saw
         self._home_seen = None  # the link's home the last _home_en was converted from
@@ -142,6 +215,29 @@ class Mission:
         self._t_return_s: float | None = None
         self.t_home_s: float | None = None
         self._scan_last_seq: int | None = None
+        self._wait_reason: str | None = None
+        self._t_wait0_s: float | None = None  # vehicle time the readiness wait started (once it has a clock)
+        self._t_home_asked_s = 0.0
+        self._upload_tries = 0
+        self._t_retry_upload_s: float | None = None
+        self._takeoff_alt_m: float | None = None  # the uploaded NAV_TAKEOFF's height, None: none uploaded
+        self._launch_said: set[str] = set()
+        self.t_start_s: float | None = None  # vehicle time the scan started (AUTO accepted): mission time 0
+        self.rejection: str | None = None  # the vehicle's reason while it rejects the uploaded mission
+        self.reuploads = 0
+        self._t_rejected_s: float | None = None
+        self._t_params_s: float | None = None  # last PARAM_VALUE while rejected
+        self._params_changed: list[str] = []
+        self._clear_first = False  # the next upload clears the vehicle's mission first
+        self._rejection_from_text = False
+        self._pending_clear = None
+        self._scan_progressed = False  # an item of the uploaded mission was reached
+        self._mission_seq: int | None = None  # MISSION_CURRENT.seq
+        self._t_moved_s: float | None = None  # vehicle time the scan last made progress (item, or STALL_MOVE_M)
+        self._moved_from: tuple[float, float] | None = None
+        self._t_progress_s: float | None = None
+        self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
+        self._speed_pending: list = []
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -151,20 +247,32 @@ class Mission:
             self._on_event(event)
         self._t_s = max(self._t_s, self.link.vehicle_time_s)
         if self.link.connected and self.link.seconds_since_heartbeat() > LINK_TIMEOUT_S:
-            self._end_search("link_lost")
-            self._finish()
+            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {LINK_TIMEOUT_S:g} s "
+                                    f"(phase {self.phase})")
             return
-        if self.phase == "connect":
-            if self.link.connected:
-                self._setup()
+        if self.phase == "connect" and self.link.connected:
+            self._connect()
+        if self.phase == "wait":
+            self._wait_ready()
         elif self.phase == "setup":
             self._check_setup()
+        elif self.phase == "scan" and self.rejection is not None:
+            self._enter_rejected()
         elif self.phase in ("scan", "search"):
+            if self._takeoff_alt_m is not None:
+                self._watch_launch()
             self._take_frames()
             self._search_step()
         elif self.phase == "return":
             self._take_frames()
             self._return_step()
+        if self.phase == "rejected":
+            self._take_frames()
+            self._rejected_step()
+        if self._speed_pending:
+            self._check_speed()
+        if not self.finished and self.phase != "connect":
+            self._progress()
 
     # ------------------------------------------------------------- telemetry
     def _on_event(self, ev) -> None:
@@ -179,6 +287,24 @@ class Mission:
         elif isinstance(ev, tm.MissionProgress):
             if ev.reached and self._scan_last_seq is not None and ev.seq >= self._scan_last_seq:
                 self.planner.notify_scan_done(ev.t_s)
+            self._on_mission_progress(ev)
+        elif isinstance(ev, tm.StatusText):
+            before_launch = self.phase in ("connect", "wait", "setup", "rejected") or (
+                self._takeoff_alt_m is not None and "airborne" not in self._launch_said)
+            if ev.rejects_mission and self._accepted_upload_t_s() is not None:
+                self._note_rejection(ev.text, from_text=True)
+            elif ev.severity <= REPORT_SEVERITY and before_launch:
+                self.report(f"vehicle says: {ev.text}")
+        elif isinstance(ev, tm.ParamValue):
+            if self.phase == "rejected":
+                self._t_params_s = ev.t_s
+                if ev.name not in self._params_changed:
+                    self._params_changed.append(ev.name)
+        elif isinstance(ev, tm.ModeChange):
+            if self.config.command_airspeed and self.phase in ("scan", "search") and ev.mode in SPEED_MODES:
+                self._command_airspeed()
+        elif isinstance(ev, tm.VehicleRestart):
+            self._on_restart(ev)
 
     def _on_position(self, ev: tm.Position) -> None:
         c = self.config
@@ -193,12 +319,17 @@ class Mission:
             self._home_en, self._home_seen = (he, hn), home
         if self.phase in ("scan", "search", "return"):
             self.planner.on_position(ev.t_s, e, n, up)
+        if self.phase == "scan":
+            if self._moved_from is None:
+                self._moved_from = (e, n)
+            elif math.hypot(e - self._moved_from[0], n - self._moved_from[1]) > STALL_MOVE_M:
+                self._moved_from, self._t_moved_s = (e, n), ev.t_s
         if self.logs is not None:
             gs = math.hypot(vn, ve)
             self.logs.track.row((f"{ev.t_s:.3f}", f"{ev.lat_deg:.7f}", f"{ev.lon_deg:.7f}", f"{ev.alt_m:.2f}",
                                  f"{e:.2f}", f"{n:.2f}", f"{up:.2f}", f"{gs:.2f}", f"{self._airspeed_mps:.2f}",
-                                 self.link.mode or "", "" if self._battery_pct is None else f"{self._battery_pct:.0f}",
-                                 f"{self._energy_used_wh:.4f}", self.phase))
+                                 self.link.mode or "", "" if self.battery.pct is None else f"{self.battery.pct:.0f}",
+                                 f"{self.battery.energy_used_wh:.4f}", self.phase))
 
     def _on_wind(self, ev: tm.Wind) -> None:
         w = wind_to_en(ev.speed_mps, ev.from_deg)
@@ -210,62 +341,278 @@ class Mission:
         self._t_wind_s = ev.t_s
 
     def _on_battery(self, ev: tm.Battery) -> None:
-        if ev.energy_consumed_j is not None:
-            hist = self._energy_hist
-            hist.append((ev.t_s, ev.energy_consumed_j))
-            while len(hist) > 2 and hist[1][0] <= ev.t_s - POWER_WINDOW_S:
-                hist.popleft()
-            span_s = hist[-1][0] - hist[0][0]
-            if span_s >= POWER_WINDOW_S / 4:
-                self._power_w = (hist[-1][1] - hist[0][1]) / span_s
-        elif ev.voltage_v is not None and ev.current_a is not None and ev.source == "SYS_STATUS" \
-                and not self._energy_hist:
-            p = ev.voltage_v * ev.current_a
-            if self._power_w is None:
-                self._power_w = p
-            else:
-                a = min(1.0, max(0.0, ev.t_s - self._t_power_s) / POWER_TAU_S)
-                self._power_w += a * (p - self._power_w)
-            self._t_power_s = ev.t_s
-        if ev.energy_consumed_j is not None:
-            self._energy_used_wh = ev.energy_consumed_j / 3600.0
-            self._remaining_wh = self.config.capacity_wh - self._energy_used_wh
-        elif ev.remaining_pct is not None and ev.source == "SYS_STATUS":
-            self._remaining_wh = self.config.capacity_wh * ev.remaining_pct / 100.0
-            self._energy_used_wh = self.config.capacity_wh - self._remaining_wh
-        if ev.remaining_pct is not None:
-            self._battery_pct = ev.remaining_pct
+        if self.battery.on_battery(ev):  # the vehicle's own pack replaces the scenario's
+            self.reserve.capacity_wh = self.battery.capacity_wh
 
     # ------------------------------------------------------------------ phases
     def _latlon(self, east_m: float, north_m: float) -> tuple[float, float]:
         lat, lon, _ = self.config.origin.to_geodetic(east_m, north_m, 0.0)
         return lat, lon
 
-    def _setup(self) -> None:
+    def _connect(self) -> None:
+        v = self.link.vehicle
+        self.report(f"vehicle found: {v.flavour} (sysid {v.sysid}, component {v.compid}), mode {self.link.mode}")
         self.link.request_streams(self.config.stream_rates_hz)
-        waypoints = [(*self._latlon(e, n), self.config.alt_m) for e, n in self.planner.scan_waypoints()]
-        self._pending_upload = self.link.upload_mission(waypoints)
-        # ArduPilot numbers the scan 1..n after home at 0; PX4 0..n-1.
-        self._scan_last_seq = len(waypoints) - (1 if self.link.flavour == "px4" else 0)
+        self.phase = "wait"
+
+    def _wait_ready(self) -> None:
+        """Upload the scan once the vehicle is ready; say what it waits for; give up after ready_timeout_s."""
+        reason = self.link.not_ready_for_mission()
+        if reason is None:
+            if not self._home_far():
+                self._upload()
+            return
+        if reason != self._wait_reason:
+            self._wait_reason = reason
+            self.report(f"waiting for the vehicle before uploading the scan: {reason}")
+        if self._t_wait0_s is None:
+            if self.link.vehicle_clock_known:  # timeouts run on the vehicle's clock, once it has one
+                self._t_wait0_s = self._t_home_asked_s = self._t_s
+            return
+        if self.link.home is None and self._t_s - self._t_home_asked_s >= HOME_REQUEST_PERIOD_S:
+            self._t_home_asked_s = self._t_s
+            self.link.request_message("HOME_POSITION")  # sent when set or asked for: ask again
+        if self._t_s - self._t_wait0_s > self.config.ready_timeout_s:
+            self._fail("not_ready", f"the vehicle was not ready for the mission within "
+                                    f"{self.config.ready_timeout_s:g} s: {reason}")
+
+    def _home_far(self) -> bool:
+        """End the mission (home_far) when the vehicle's home is not at the scenario's area."""
+        c = self.config
+        lat, lon, alt = self.link.home
+        e, n, _ = c.origin.to_enu(lat, lon, alt)
+        m = c.home_margin_m
+        if -m <= e <= c.area.width_m + m and -m <= n <= c.area.height_m + m:
+            return False
+        d_km = great_circle_m(c.origin.lat_deg, c.origin.lon_deg, lat, lon) / 1000.0
+        self._fail("home_far", f"the vehicle's home ({lat:.6f}, {lon:.6f}) is {d_km:,.1f} km from the scenario's "
+                               f"origin ({c.origin.lat_deg:.6f}, {c.origin.lon_deg:.6f}), more than {m:g} m outside "
+                               f"its {c.area.width_m:g} x {c.area.height_m:g} m area: the scan would be flown there. "
+                               f"Start the autopilot at the area (ArduPilot SITL: sim_vehicle.py -l LAT,LON,ALT,HDG; "
+                               f"PX4 SITL: PX4_HOME_LAT, PX4_HOME_LON) or set the scenario's area.origin at the "
+                               f"vehicle's home")
+        return True
+
+    def _upload(self) -> None:
+        c = self.config
+        if self._clear_first:  # a re-upload: clear first (PX4 checks a mission only when it changes)
+            self._clear_first = False
+            self._pending_clear = self.link.clear_mission()
+            self.phase = "setup"
+            return
+        waypoints = [(*self._latlon(e, n), c.alt_m) for e, n in self.planner.scan_waypoints()]
+        takeoff = None if self.link.airborne else min(c.takeoff_alt_m, c.alt_m)
+        self._pending_upload = self.link.upload_mission(waypoints, takeoff_alt_m=takeoff)
+        self._takeoff_alt_m = takeoff
+        self._upload_tries += 1
+        # ArduPilot numbers the items from 1 after home at 0; PX4 from 0. A take-off comes first.
+        first_seq = (0 if self.link.flavour == "px4" else 1) + (takeoff is not None)
+        self._scan_last_seq = first_seq + len(waypoints) - 1
+        if self._upload_tries == 1 and self.reuploads == 0:
+            lat, lon, alt = self.link.home
+            how = (f"after a NAV_TAKEOFF to {takeoff:g} m (the aircraft is on the ground)" if takeoff is not None
+                   else "no take-off (the aircraft is airborne)")
+            self.report(f"vehicle ready (home {lat:.6f}, {lon:.6f}, {alt:.1f} m): uploading the scan, "
+                        f"{len(waypoints)} waypoints at {c.alt_m:g} m, {how}")
         self.phase = "setup"
 
     def _check_setup(self) -> None:
+        if self._pending_clear is not None:
+            clear = self._pending_clear
+            if not clear.done:
+                return
+            self._pending_clear = None
+            if not clear.accepted:
+                self.report(f"the vehicle did not clear its mission ({clear.error}): uploading over it")
+            self._upload()
+            return
         up = self._pending_upload
+        if self._t_retry_upload_s is not None:
+            if self._t_s >= self._t_retry_upload_s:
+                self._t_retry_upload_s = None
+                self._upload()
+            return
         if self._pending_start is None:
             if up.done and up.accepted:
+                self.report(f"scan mission accepted ({up.count} items): switching to AUTO")
                 self._pending_start = self.link.start_mission()
+            elif up.done and up.no_space and self._upload_tries < NO_SPACE_TRIES:
+                self._t_retry_upload_s = self._t_s + NO_SPACE_RETRY_S
+                self.report(f"the vehicle has no room for the mission yet (MAV_MISSION_NO_SPACE: still starting?); "
+                            f"upload {self._upload_tries + 1} of {NO_SPACE_TRIES} in {NO_SPACE_RETRY_S:g} s")
             elif up.done:
-                self._fail(f"scan mission upload failed: {up.error}")
+                tries = f" ({self._upload_tries} tries)" if self._upload_tries > 1 else ""
+                self._fail("mission_refused" if up.refused else "mission_timeout",
+                           f"scan mission upload failed{tries}: {up.error}")
             return
         start = self._pending_start
-        if start.done and start.accepted:
+        if start.done and self.rejection is not None:
+            if not start.accepted:
+                self.report(f"AUTO refused ({start.error}): the vehicle rejects the mission")
+            self._enter_rejected()
+        elif start.done and start.accepted:
             self.phase = "scan"
+            if self.t_start_s is None:
+                self.t_start_s = self._t_s
+            self._t_moved_s, self._moved_from = self._t_s, None
+            self.report("AUTO: flying the scan" + (" from its NAV_TAKEOFF" if self._takeoff_alt_m is not None else ""))
+            if self.config.command_airspeed and self.link.mode in SPEED_MODES:
+                self._command_airspeed()  # already in AUTO: no ModeChange to come (see _on_event)
         elif start.done:
-            self._fail(f"could not switch to AUTO for the scan: {start.error}")
+            self._fail("mode_refused", f"could not switch to AUTO for the scan: {start.error}")
 
-    def _fail(self, message: str) -> None:
+    # ------------------------------------------------------- rejected missions
+    def _accepted_upload_t_s(self) -> float | None:
+        """Vehicle time the current scan upload was accepted; None while none is."""
+        up = self._pending_upload
+        return up.t_done_s if up is not None and up.accepted and self._pending_clear is None else None
+
+    def _on_mission_progress(self, ev: tm.MissionProgress) -> None:
+        if ev.reached:
+            if self._accepted_upload_t_s() is not None and self.phase in ("scan", "search"):
+                self._scan_progressed = True
+            return
+        if ev.seq != self._mission_seq:
+            self._mission_seq, self._t_moved_s = ev.seq, ev.t_s
+        t_ok = self._accepted_upload_t_s()
+        if ev.state is None or t_ok is None or ev.t_s < t_ok + MISSION_CHECK_GRACE_S:
+            return
+        if ev.no_mission:
+            self._note_rejection("the vehicle holds no mission it will fly (MISSION_CURRENT mission_state "
+                                 "NO_MISSION after it accepted the upload)", from_text=False)
+        elif self.rejection is not None and self.phase in ("setup", "rejected"):
+            name = tm.MISSION_STATE_NAMES.get(ev.state, f"mission_state {ev.state}")
+            self.report(f"the vehicle now takes the mission (MISSION_CURRENT {name}): switching to AUTO")
+            self.rejection = None
+            self._pending_start = self.link.start_mission()
+            self.phase = "setup"
+
+    def _note_rejection(self, reason: str, *, from_text: bool) -> None:
+        if self._scan_progressed or self.phase not in ("setup", "scan", "rejected"):
+            return  # the scan is flying (or over): the vehicle flies this mission
+        if self.rejection is not None and not from_text and self._rejection_from_text:
+            return  # keep the vehicle's own words
+        if self.phase == "rejected" and self.rejection is not None and reason != self.rejection:
+            self.report(f"the vehicle says: {reason}")
+        self.rejection = reason
+        self._rejection_from_text = from_text
+
+    def _enter_rejected(self) -> None:
+        reason = self.rejection
+        self.phase = "rejected"
+        self.t_start_s = None  # the scan never started: mission time begins with one the vehicle flies
+        self._t_rejected_s = self._t_s
+        self._t_params_s = None
+        self._params_changed = []
+        if self.reuploads >= REUPLOADS:
+            self._fail("mission_rejected", f"the vehicle rejected the scan mission again after {self.reuploads} "
+                                           f"re-uploads: {reason}")
+            return
+        hint = ""
+        if "landing" in reason.lower():
+            hint = (" (PX4 fixed wing wants a landing in every mission by default: set MIS_TKO_LAND_REQ to 0, "
+                    "e.g. `param set MIS_TKO_LAND_REQ 0`)")
+        elif not self._rejection_from_text:
+            hint = (" (PX4 says why - 'Mission rejected: ...' - in a STATUSTEXT to a ground station on its link: "
+                    "QGroundControl shows it)")
+        self.report(f"the vehicle accepted the scan upload but will not fly it: {reason}{hint}. The scan is "
+                    f"uploaded again after a parameter change or a restart of the vehicle ({REUPLOADS - self.reuploads} "
+                    f"re-uploads left); the mission gives up {self.config.rejected_timeout_s:g} s (vehicle time) "
+                    f"from now")
+
+    def _rejected_step(self) -> None:
+        if self._t_params_s is not None and self._t_s - self._t_params_s >= PARAM_SETTLE_S:
+            names = ", ".join(self._params_changed[:5]) + (" ..." if len(self._params_changed) > 5 else "")
+            self._reupload(f"the vehicle's parameters changed ({names})")
+            return
+        if self._t_s - self._t_rejected_s > self.config.rejected_timeout_s:
+            self._fail("mission_rejected", f"the vehicle rejected the scan mission and nothing changed within "
+                                           f"{self.config.rejected_timeout_s:g} s: {self.rejection}")
+
+    def _reupload(self, why: str) -> None:
+        self.reuploads += 1
+        self.report(f"{why}: uploading the scan again ({self.reuploads} of {REUPLOADS})")
+        self._restart_setup()
+        self._upload()
+
+    def _restart_setup(self) -> None:
+        """Forget the last upload: the next one clears the vehicle's mission first."""
+        self.rejection = None
+        self._pending_upload = self._pending_start = self._pending_clear = None
+        self._t_retry_upload_s = None
+        self._upload_tries = 0
+        self._clear_first = True
+        if not self._scan_progressed:
+            self.t_start_s = None
+
+    def _on_restart(self, ev: tm.VehicleRestart) -> None:
+        if self.phase in ("connect", "wait") or self.finished:
+            return  # not uploaded yet: the readiness wait covers the restart
+        if self._scan_progressed or self.phase not in ("setup", "scan", "rejected"):
+            self.report(f"the vehicle restarted (its boot clock went back from {ev.previous_boot_s:.0f} s to "
+                        f"{ev.boot_s:.0f} s) in phase {self.phase}: carrying on")
+            return
+        if self.phase == "rejected":
+            self.reuploads += 1
+        self.report(f"the vehicle restarted (boot clock back from {ev.previous_boot_s:.0f} s to {ev.boot_s:.0f} s): "
+                    f"waiting for it to be ready, then uploading the scan again"
+                    + (f" ({self.reuploads} of {REUPLOADS})" if self.phase == "rejected" else ""))
+        self._restart_setup()
+        self._wait_reason = None
+        self._t_wait0_s = None
+        self.phase = "wait"
+
+    # ------------------------------------------------------------- airspeed
+    def _command_airspeed(self) -> None:
+        self._speed_pending.append(self.link.change_speed(self.config.airspeed_mps))
+
+    def _check_speed(self) -> None:
+        for cmd in [c for c in self._speed_pending if c.done]:
+            self._speed_pending.remove(cmd)
+            if cmd.accepted:
+                if self.airspeed_command != "accepted":
+                    self.report(f"airspeed {self.config.airspeed_mps:g} m/s commanded (DO_CHANGE_SPEED accepted)")
+                self.airspeed_command = "accepted"
+            elif self.airspeed_command != cmd.error:
+                self.airspeed_command = cmd.error
+                self.report(f"the vehicle did not take airspeed {self.config.airspeed_mps:g} m/s ({cmd.error}): "
+                            f"it flies its own cruise airspeed")
+
+    # ------------------------------------------------------------- progress
+    def _progress(self) -> None:
+        """A progress line every PROGRESS_PERIOD_S of vehicle time (never a silent wait)."""
+        if not self.link.vehicle_clock_known:
+            return
+        t = self._t_s
+        if self._t_progress_s is None:
+            self._t_progress_s = t
+            return
+        if t - self._t_progress_s < PROGRESS_PERIOD_S:
+            return
+        self._t_progress_s = t
+        self.report(progress_line(self, t))
+
+    def _watch_launch(self) -> None:
+        """Say, once each, that a ground start waits to be armed, and when it is airborne."""
+        said = self._launch_said
+        if "airborne" in said:
+            return
+        if self.link.airborne:
+            said.add("airborne")
+            self.report(f"airborne: climbing out to {self._takeoff_alt_m:g} m, then the scan")
+        elif self.link.armed is False and "disarmed" not in said:
+            said.add("disarmed")
+            self.report("on the ground in AUTO but disarmed: arm the aircraft (e.g. MAVProxy `arm throttle`) "
+                        "and the autopilot launches on the NAV_TAKEOFF; the mission never arms it")
+        elif self.link.armed and "armed" not in said:
+            said.add("armed")
+            self.report("armed on the ground: waiting for the launch")
+
+    def _fail(self, reason: str, message: str) -> None:
+        """End the mission for `reason` (a TERMINATIONS entry) without flying on; `message` says why."""
         self.failures.append(message)
-        self._end_search("link_lost")
+        self.report(message)
+        self._end_search(reason)
         self._finish()
 
     def _take_frames(self) -> None:
@@ -287,8 +634,9 @@ class Mission:
         t = self._t_s
         if self.planner.phase == "search" and self.phase == "scan":
             self.phase = "search"
+        battery = self.battery
         self.planner.on_flight_state(wind_en=self._wind_en, airspeed_mps=self.config.airspeed_mps,
-                                     remaining_wh=self._remaining_wh, power_w=self._power_w,
+                                     remaining_wh=battery.remaining_wh, power_w=battery.power_w,
                                      home_en=self._home_en, reserve_wh=self.reserve.reserve_wh)
         decision = self.planner.decide(t)
         self._record_estimates(t)
@@ -301,15 +649,15 @@ class Mission:
             self._end_search(decision.reason)
             return
         self._snapshot(t)
-        if self._position is None or self._power_w is None:
+        if self._position is None or battery.power_w is None:
             return
         # The rule is a pure function of these; telemetry changes them a few times a second.
-        inputs = (self._remaining_wh, self._position, self._home_en, self._wind_en, self._power_w)
+        inputs = (battery.remaining_wh, self._position, self._home_en, self._wind_en, battery.power_w)
         if inputs == self._reserve_inputs:
             return
         self._reserve_inputs = inputs
-        if self.reserve.must_return(self._remaining_wh, self._position[:2], self._home_en, self.config.airspeed_mps,
-                                    self._wind_en, self._power_w):
+        if self.reserve.must_return(battery.remaining_wh, self._position[:2], self._home_en,
+                                    self.config.airspeed_mps, self._wind_en, battery.power_w):
             self._snapshot(t, final=True)
             self._end_search("battery_reserve")
 
@@ -317,7 +665,8 @@ class Mission:
         if self.terminated is None:
             self.terminated = reason
             self.t_end_search_s = self._t_s
-        if reason != "link_lost" and self.phase != "return":
+        if reason not in STOPS and self.phase != "return":
+            self.report(f"search ended: {reason} at {self._t_s:.0f} s (vehicle time); returning home (RTL)")
             self._pending_rtl = self.link.return_to_launch()
             self._t_return_s = self._t_s
             self.phase = "return"
@@ -325,15 +674,18 @@ class Mission:
     def _return_step(self) -> None:
         if self._pending_rtl is not None and self._pending_rtl.done and not self._pending_rtl.accepted:
             self.failures.append(f"RTL refused: {self._pending_rtl.error}")
+            self.report(f"RTL refused: {self._pending_rtl.error}; asking again")
             self._pending_rtl = self.link.return_to_launch()
         if self._position is not None:
             d = math.hypot(self._position[0] - self._home_en[0], self._position[1] - self._home_en[1])
             if d <= self.config.loiter_radius_m + HOME_REACHED_MARGIN_M:
                 self.t_home_s = self._t_s
+                self.report(f"back over home at {self._t_s:.0f} s: mission done ({self.terminated})")
                 self._finish()
                 return
         if self._t_s - self._t_return_s > RETURN_TIMEOUT_S:
             self.failures.append("the aircraft did not reach home within the return timeout")
+            self.report(f"the aircraft did not reach home within {RETURN_TIMEOUT_S:g} s: mission stopped")
             self._finish()
 
     def _finish(self) -> None:
@@ -387,12 +739,59 @@ class Mission:
     # ----------------------------------------------------------------- status
     @property
     def energy_used_wh(self) -> float:
-        return self._energy_used_wh
+        return self.battery.energy_used_wh
 
     @property
     def remaining_wh(self) -> float:
-        return self._remaining_wh
+        return self.battery.remaining_wh
 
     @property
     def power_w(self) -> float | None:
-        return self._power_w
+        return self.battery.power_w
+
+    @property
+    def battery_source(self) -> str:
+        """Whose pack the reserve rule uses: 'scenario battery' or 'vehicle telemetry'."""
+        return self.battery.source
+
+    @property
+    def capacity_wh(self) -> float:
+        return self.battery.capacity_wh
+
+    @property
+    def wind_en(self) -> tuple[float, float]:
+        """The smoothed wind the reserve rule and planner use: (east, north) m/s it blows along."""
+        return self._wind_en
+
+
+def progress_line(m: Mission, t_s: float) -> str:
+    """One line on where the mission is at vehicle time t_s."""
+    parts = [f"{m.phase} at {t_s:.0f} s", f"mode {m.link.mode}"]
+    if m.t_start_s is not None:
+        parts[0] += f" (mission time {t_s - m.t_start_s:.0f} s)"
+    if m.phase == "wait":
+        left = m.config.ready_timeout_s - (t_s - (m._t_wait0_s if m._t_wait0_s is not None else t_s))
+        parts.append(f"waiting: {m._wait_reason} ({left:.0f} s left)")
+    elif m.phase == "rejected":
+        left = m.config.rejected_timeout_s - (t_s - m._t_rejected_s)
+        parts.append(f"the vehicle still rejects the scan: {m.rejection} ({left:.0f} s left for a parameter "
+                     f"change or a restart)")
+    elif m.phase == "scan":
+        if m._mission_seq is not None:
+            parts.append(f"mission item {m._mission_seq}")
+        if m._t_moved_s is not None and t_s - m._t_moved_s >= STALL_S:
+            parts.append(f"no progress for {t_s - m._t_moved_s:.0f} s (no new mission item, not {STALL_MOVE_M:g} m "
+                         f"flown)" + (": the aircraft is disarmed" if m.link.armed is False else ""))
+    n_frames = sum(m.frames_kept.values())
+    parts.append(f"{n_frames} frames from {len(m.frames_kept)} device{'s' if len(m.frames_kept) != 1 else ''}")
+    mac = m.focus_mac()
+    est = m.planner.estimates.get(mac) if mac is not None else None
+    if est is not None:
+        parts.append(f"estimate {mac} at ({est.east_m:.0f}, {est.north_m:.0f}) m from {est.n_measurements} "
+                     f"measurements" + (", converged" if est.converged else ""))
+    parts.append(f"{m.energy_used_wh:.1f} Wh used")
+    return ", ".join(parts)
+
+
+def _quiet(_text: str) -> None:
+    """The default report: say nothing (the lock-stepped co-simulation)."""

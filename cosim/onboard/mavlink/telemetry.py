@@ -9,6 +9,15 @@ tell a lock-stepped simulation from a real flight.
 `decode(msg, t_now_s)` is a pure function: one pymavlink message in, one event
 (or None for messages we do not surface) out. The scaled integers of MAVLink
 (1e7 degrees, mm, cm/s, centidegrees, mV, cA) are converted here and only here.
+
+Battery values a MAVLink field marks unknown (-1, UINT16_MAX) become None. So
+do values our aircraft cannot have: a negative current (charging: nothing on a
+flying wing with one pack charges it), negative charge or energy consumed, a
+pack voltage above `MAX_PACK_VOLTAGE_V`, a remaining percentage outside 0-100
+(0 V is read as no monitor, unknown and not counted). PX4's own battery simulator, when our battery does not reach it,
+reports -100 cA and -273 mAh: read as numbers, the mission's power would be
+negative and its reserve rule could never fire. Each such value is listed in
+the event's `impossible` as (MAVLink field, reason), and the link counts them.
 """
 
 from __future__ import annotations
@@ -121,21 +130,25 @@ class VfrHud:
 
 @dataclass(frozen=True, slots=True)
 class Battery:
+    """SYS_STATUS / BATTERY_STATUS. None: unknown (the field's sentinel) or impossible (see `impossible`)."""
     t_s: float
     source: str                        # 'SYS_STATUS' or 'BATTERY_STATUS'
     voltage_v: float | None
-    current_a: float | None            # None: not measured
-    remaining_pct: float | None
-    consumed_mah: float | None         # BATTERY_STATUS only
-    energy_consumed_j: float | None    # BATTERY_STATUS only
+    current_a: float | None            # discharge current, >= 0
+    remaining_pct: float | None        # 0..100
+    consumed_mah: float | None         # BATTERY_STATUS only, >= 0
+    energy_consumed_j: float | None    # BATTERY_STATUS only, >= 0
+    impossible: tuple[tuple[str, str], ...] = ()  # (MAVLink field, reason) of values read as None
 
 
 @dataclass(frozen=True, slots=True)
 class Wind:
+    """WIND (ArduPilot) or WIND_COV (common; PX4 sends it)."""
     t_s: float
     from_deg: float                    # direction the wind comes FROM, 0 = north, clockwise
-    speed_mps: float
-    speed_z_mps: float
+    speed_mps: float                   # horizontal
+    speed_z_mps: float | None          # vertical component, down positive (NED); None: unknown
+    source: str = "WIND"               # 'WIND' or 'WIND_COV'
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,7 +170,15 @@ class MissionProgress:
     t_s: float
     seq: int
     reached: bool                      # True: MISSION_ITEM_REACHED; False: MISSION_CURRENT
-    total: int | None
+    total: int | None                  # items the vehicle holds (None: not said; PX4 sends UINT16_MAX for none)
+    state: int | None = None           # MISSION_CURRENT.mission_state (MAVLink 2 extension), None: not sent / UNKNOWN
+
+    @property
+    def no_mission(self) -> bool:
+        """The vehicle says it holds no mission it would fly (MISSION_STATE_NO_MISSION). PX4 says so
+        for a mission it took (MISSION_ACK ACCEPTED) and then found infeasible: its navigator's
+        `mission_result.valid` is false."""
+        return self.state == MISSION_STATE_NO_MISSION
 
 
 @dataclass(frozen=True, slots=True)
@@ -165,6 +186,20 @@ class StatusText:
     t_s: float
     severity: int
     text: str
+
+    @property
+    def rejects_mission(self) -> bool:
+        """The text says the vehicle will not fly its mission (see `mission_rejection`)."""
+        return mission_rejection(self.text)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleRestart:
+    """The vehicle's boot clock went back: it restarted (made by the link, not decoded from one message).
+    `t_s` is on the link's continuous vehicle clock (see `Link`), the boot times are the vehicle's own."""
+    t_s: float
+    previous_boot_s: float             # the highest time_boot_ms seen before, s
+    boot_s: float                      # the time_boot_ms that went back, s
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,7 +212,20 @@ class ParamValue:
 
 
 TelemetryEvent = (Heartbeat | ModeChange | Position | GpsRaw | Attitude | VfrHud | Battery | Wind
-                  | SystemTime | CommandAck | MissionProgress | StatusText | ParamValue)
+                  | SystemTime | CommandAck | MissionProgress | StatusText | ParamValue | VehicleRestart)
+
+MISSION_STATE_NAMES = {0: "UNKNOWN", 1: "NO_MISSION", 2: "NOT_STARTED", 3: "ACTIVE", 4: "PAUSED", 5: "COMPLETE"}
+MISSION_STATE_NO_MISSION = 1  # MAVLink MISSION_STATE
+# STATUSTEXT phrases of a vehicle refusing to fly the mission it holds (lower case). PX4's navigator:
+# "Mission rejected: Landing waypoint/pattern required", "... Takeoff waypoint required", ...
+# (FeasibilityChecker.cpp), "Geofence violation for waypoint 3" (mission_feasibility_checker.cpp).
+MISSION_REJECTION_PHRASES = ("mission rejected", "mission invalid", "geofence violation for waypoint")
+
+
+def mission_rejection(text: str) -> bool:
+    """Does a STATUSTEXT say the vehicle rejects its mission?"""
+    low = text.lower()
+    return any(phrase in low for phrase in MISSION_REJECTION_PHRASES)
 
 MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
@@ -185,11 +233,12 @@ MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "U
 _UNIX_EPOCH_THRESHOLD_US = 10**15  # a time_usec above this (~31 years) is UNIX time, not boot time
 
 
-def message_time_s(msg, t_now_s: float) -> float:
-    """The vehicle time a message is stamped with: its time_boot_ms, else `t_now_s`."""
+def message_time_s(msg, t_now_s: float, boot_offset_s: float = 0.0) -> float:
+    """The vehicle time a message is stamped with: its time_boot_ms (+ `boot_offset_s`, the link's
+    shift that keeps its clock running on across a vehicle restart), else `t_now_s`."""
     ms = getattr(msg, "time_boot_ms", None)
     if ms is not None:
-        return ms / 1000.0
+        return ms / 1000.0 + boot_offset_s
     return t_now_s
 
 
@@ -197,22 +246,91 @@ def _opt(value, scale: float, invalid) -> float | None:
     return None if value == invalid else value * scale
 
 
-def decode(msg, t_now_s: float) -> TelemetryEvent | None:
+def _usec_time_s(time_usec: int, t_now_s: float, boot_offset_s: float = 0.0) -> float:
+    """A time_usec field on the vehicle clock: boot time (+ the link's offset); UNIX time or 0 -> `t_now_s`."""
+    return t_now_s if time_usec > _UNIX_EPOCH_THRESHOLD_US or time_usec == 0 else time_usec * 1e-6 + boot_offset_s
+
+
+# A pack above this is not on a small UAV (16S LiPo is 67 V full); MAVLink's fields would allow far more.
+MAX_PACK_VOLTAGE_V = 70.0
+_INT_UNKNOWN = -1        # current_battery, current_consumed, energy_consumed, battery_remaining
+_UINT16_UNKNOWN = 65535  # voltage_battery, cell voltages
+
+
+def _voltage(field: str, volts: float | None, impossible: list) -> float | None:
+    """Pack voltage (V, or None if unknown) -> the same, or None if impossible."""
+    if volts is None or volts <= 0.0:
+        return None  # 0 V: what a vehicle with no battery monitor sends (ArduPilot's BATT_MONITOR 0), not a fault
+    if volts > MAX_PACK_VOLTAGE_V:
+        impossible.append((field, f"above {MAX_PACK_VOLTAGE_V:g} V"))
+        return None
+    return volts
+
+
+def _non_negative(field: str, raw: int, scale: float, impossible: list, reason: str = "negative") -> float | None:
+    """A field whose -1 means unknown and whose other negative values cannot happen."""
+    if raw == _INT_UNKNOWN:
+        return None
+    if raw < 0:
+        impossible.append((field, reason))
+        return None
+    return raw * scale
+
+
+def _percent(field: str, raw: int, impossible: list) -> float | None:
+    if raw == _INT_UNKNOWN:
+        return None
+    if not 0 <= raw <= 100:
+        impossible.append((field, "outside 0-100 %"))
+        return None
+    return float(raw)
+
+
+def _battery(msg, t_s: float) -> Battery:
+    """SYS_STATUS or BATTERY_STATUS -> Battery, unknown and impossible values as None."""
+    kind = msg.get_type()
+    bad: list[tuple[str, str]] = []
+    current = _non_negative(f"{kind}.current_battery", msg.current_battery, 0.01, bad, "negative (charging)")
+    remaining = _percent(f"{kind}.battery_remaining", msg.battery_remaining, bad)
+    if kind == "SYS_STATUS":
+        mv = None if msg.voltage_battery == _UINT16_UNKNOWN else msg.voltage_battery
+        voltage = _voltage("SYS_STATUS.voltage_battery", None if mv is None else mv * 1e-3, bad)
+        return Battery(t_s, kind, voltage, current, remaining, None, None, tuple(bad))
+    cells = [v for v in msg.voltages if v != _UINT16_UNKNOWN]
+    voltage = _voltage("BATTERY_STATUS.voltages", sum(cells) * 1e-3 if cells else None, bad)
+    consumed = _non_negative("BATTERY_STATUS.current_consumed", msg.current_consumed, 1.0, bad)
+    energy = _non_negative("BATTERY_STATUS.energy_consumed", msg.energy_consumed, 100.0, bad)  # hJ -> J
+    return Battery(t_s, kind, voltage, current, remaining, consumed, energy, tuple(bad))
+
+
+def _wind_cov(msg, t_now_s: float, boot_offset_s: float) -> Wind | None:
+    """WIND_COV: wind_x / wind_y are the velocity the air moves at (north, east; NED), i.e.
+    towards where it blows; WIND's direction is where it comes FROM. NaN: unknown -> None."""
+    north, east, down = msg.wind_x, msg.wind_y, msg.wind_z
+    if not (math.isfinite(north) and math.isfinite(east)):
+        return None
+    from_deg = math.degrees(math.atan2(-east, -north)) % 360.0  # as ArduPilot computes WIND.direction
+    return Wind(_usec_time_s(msg.time_usec, t_now_s, boot_offset_s), from_deg, math.hypot(north, east),
+                down if math.isfinite(down) else None, "WIND_COV")
+
+
+def decode(msg, t_now_s: float, boot_offset_s: float = 0.0) -> TelemetryEvent | None:
     """One pymavlink message -> a typed event, or None if it is not telemetry we surface.
 
-    `t_now_s` is the latest vehicle time known, for messages without time_boot_ms.
+    `t_now_s` is the latest vehicle time known, for messages without time_boot_ms;
+    `boot_offset_s` is added to the vehicle's boot-time stamps (the link's, after a restart).
     HEARTBEAT is decoded to `Heartbeat` (mode changes are detected by the link,
     which knows the previous mode).
     """
     kind = msg.get_type()
-    t_s = message_time_s(msg, t_now_s)
+    t_s = message_time_s(msg, t_now_s, boot_offset_s)
     if kind == "GLOBAL_POSITION_INT":
         return Position(t_s, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3, msg.relative_alt * 1e-3,
                         (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01),
                         None if msg.hdg == 65535 else msg.hdg * 0.01)
     if kind == "GPS_RAW_INT":
         # ArduPilot stamps GPS_RAW_INT with UNIX time; our simulator with boot time.
-        t_gps = t_now_s if msg.time_usec > _UNIX_EPOCH_THRESHOLD_US or msg.time_usec == 0 else msg.time_usec * 1e-6
+        t_gps = _usec_time_s(msg.time_usec, t_now_s, boot_offset_s)
         h_acc = getattr(msg, "h_acc", 0)
         v_acc = getattr(msg, "v_acc", 0)
         return GpsRaw(t_gps, msg.fix_type, msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3,
@@ -224,23 +342,20 @@ def decode(msg, t_now_s: float) -> TelemetryEvent | None:
         return Attitude(t_s, msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
     if kind == "VFR_HUD":
         return VfrHud(t_s, msg.airspeed, msg.groundspeed, float(msg.heading), float(msg.throttle), msg.alt, msg.climb)
-    if kind == "SYS_STATUS":
-        return Battery(t_s, "SYS_STATUS", _opt(msg.voltage_battery, 1e-3, 65535), _opt(msg.current_battery, 0.01, -1),
-                       None if msg.battery_remaining == -1 else float(msg.battery_remaining), None, None)
-    if kind == "BATTERY_STATUS":
-        cells = [v for v in msg.voltages if v != 65535]
-        voltage = sum(cells) * 1e-3 if cells else None
-        return Battery(t_s, "BATTERY_STATUS", voltage, _opt(msg.current_battery, 0.01, -1),
-                       None if msg.battery_remaining == -1 else float(msg.battery_remaining),
-                       _opt(msg.current_consumed, 1.0, -1), _opt(msg.energy_consumed, 100.0, -1))
+    if kind in ("SYS_STATUS", "BATTERY_STATUS"):
+        return _battery(msg, t_s)
     if kind == "WIND":
         return Wind(t_s, msg.direction % 360.0, msg.speed, msg.speed_z)
+    if kind == "WIND_COV":
+        return _wind_cov(msg, t_now_s, boot_offset_s)
     if kind == "SYSTEM_TIME":
         return SystemTime(t_s, msg.time_unix_usec)
     if kind == "COMMAND_ACK":
         return CommandAck(t_s, msg.command, msg.result, MAV_RESULT_NAMES.get(msg.result, str(msg.result)))
     if kind == "MISSION_CURRENT":
-        return MissionProgress(t_s, msg.seq, False, getattr(msg, "total", 0) or None)
+        total = getattr(msg, "total", 0)
+        state = getattr(msg, "mission_state", 0)  # 0: MISSION_STATE_UNKNOWN (or a MAVLink 1 sender)
+        return MissionProgress(t_s, msg.seq, False, None if total in (0, 65535) else total, state or None)
     if kind == "MISSION_ITEM_REACHED":
         return MissionProgress(t_s, msg.seq, True, None)
     if kind == "STATUSTEXT":
