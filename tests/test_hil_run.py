@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import threading
@@ -16,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from cosim.app.cli import main as cosim_main
+from tests.test_ardupilot_json import SitlPeer, _free_udp_port
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = str(REPO / "scenarios" / "paper-single.yaml")
@@ -23,40 +23,18 @@ RATE = 400
 PWM = [1500, 1500, 1550] + [1500] * 13
 
 
-def _free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-class Sitl:
-    """ArduPilot SITL's side of the JSON backend: one servo packet out, one JSON state back."""
-
-    def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.addr = ("127.0.0.1", port)
-
-    def exchange(self, count: int) -> dict:
-        self.sock.sendto(struct.pack("<HHI16H", 18458, RATE, count, *PWM), self.addr)
-        return json.loads(self.sock.recvfrom(65536)[0])
-
-    def first_contact(self, tries: int = 300) -> dict:
-        """Frame 0, resent as SITL does until the bridge is up (bounded: tries x 0.1 s)."""
-        self.sock.settimeout(0.1)
+def first_contact(sitl: SitlPeer, tries: int = 300) -> dict:
+    """Frame 0, resent as SITL does until the bridge is up (bounded: tries x 0.1 s)."""
+    sitl.sock.settimeout(0.1)
+    try:
         for _ in range(tries):
             try:
-                return self.exchange(0)
+                return sitl.exchange(0, PWM)[0]
             except socket.timeout:
                 continue
-            finally:
-                self.sock.settimeout(3.0)
-        raise AssertionError("the bridge never answered")
-
-    def close(self):
-        self.sock.close()
+    finally:
+        sitl.sock.settimeout(3.0)
+    raise AssertionError("the bridge never answered")
 
 
 def _track(out: Path) -> list[dict]:
@@ -73,13 +51,13 @@ def test_an_autopilot_restart_starts_a_segment_and_the_track_goes_on_from_the_ne
             "--timeout", "1.0", "--out", str(out)]
     thread = threading.Thread(target=lambda: rc.append(cosim_main(argv)), daemon=True)
     thread.start()
-    sitl = Sitl(port)
-    first = sitl.first_contact()
+    sitl = SitlPeer(port)
+    first = first_contact(sitl)
     for k in range(1, RATE):  # 1 s of flight ...
-        sitl.exchange(k)
-    again = sitl.exchange(0)  # ... then SITL restarts: frame_count back to 0
+        sitl.exchange(k, PWM)
+    again = sitl.exchange(0, PWM)[0]  # ... then SITL restarts: frame_count back to 0
     for k in range(1, RATE // 2):  # 0.5 s more, then it stops for good
-        sitl.exchange(k)
+        sitl.exchange(k, PWM)
     thread.join(timeout=30.0)
     sitl.close()
     assert rc == [2] and again["timestamp"] == first["timestamp"]
@@ -125,11 +103,11 @@ def test_sigterm_writes_the_run_folder_as_ctrl_c_does(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "hil", "ardupilot", SCENARIO, "--set",
                              "wind.turbulence=none", "--airborne", "--port", str(port), "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    sitl = Sitl(port)
+    sitl = SitlPeer(port)
     try:
-        sitl.first_contact()
+        first_contact(sitl)
         for k in range(1, RATE // 2 + 1):  # 0.5 s, and one frame whose answer says the 0.5 s row is logged
-            sitl.exchange(k)
+            sitl.exchange(k, PWM)
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=30)
     finally:

@@ -313,13 +313,13 @@ class BatteryPlane(FakePlane):
 def test_the_reserve_rule_takes_the_vehicles_own_pack_when_its_telemetry_shows_another(config, pack_wh, source):
     rig = Rig(config, plane_cls=BatteryPlane, airborne=True, pack_wh=pack_wh, power_w=400.0).run(60.0)
     m = rig.mission
-    assert config.capacity_wh == 24.0 and m.battery_source == source, rig.reports
+    assert config.capacity_wh == 24.0 and m.battery.source == source, rig.reports
     if source == "vehicle telemetry":
-        assert m.capacity_wh == pytest.approx(48.0, rel=0.06) and m.reserve.capacity_wh == m.capacity_wh
+        assert m.battery.capacity_wh == pytest.approx(48.0, rel=0.06) and m.reserve.capacity_wh == m.battery.capacity_wh
         assert m.remaining_wh == pytest.approx(48.0 - 400.0 * rig.t / 3600.0, rel=0.07)
         assert rig.said("its pack holds")
     else:
-        assert m.capacity_wh == 24.0
+        assert m.battery.capacity_wh == 24.0
 
 
 def test_mission_current_decodes_mission_state_and_statustext_rejections():

@@ -130,7 +130,7 @@ def mission_status(mission: Mission) -> dict:
         "airspeed_command": mission.airspeed_command,   # None: not sent; 'accepted' or the refusal
         "rejection": mission.rejection, "reuploads": mission.reuploads, "vehicle_restarts": mission.link.restarts,
         "energy": {"used_wh": round(mission.energy_used_wh, 4), "remaining_wh": round(mission.remaining_wh, 4),
-                   "source": mission.battery_source, "capacity_wh": round(mission.capacity_wh, 2)},
+                   "source": mission.battery.source, "capacity_wh": round(mission.battery.capacity_wh, 2)},
     }
 
 

@@ -59,7 +59,7 @@ autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
 against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
 plus the reserve (`BatteryWatch`: the power, the energy used and left, and whose
 pack - the scenario's, or the vehicle's own where its telemetry shows another;
-`battery_source`). Battery values
+`battery.source`). Battery values
 the telemetry finds impossible (PX4's own simulated battery: negative current
 and charge) arrive as None, so such a vehicle is treated as one without battery
 telemetry: no power estimate, no reserve rule; `link.impossible` counts them
@@ -748,15 +748,6 @@ class Mission:
     @property
     def power_w(self) -> float | None:
         return self.battery.power_w
-
-    @property
-    def battery_source(self) -> str:
-        """Whose pack the reserve rule uses: 'scenario battery' or 'vehicle telemetry'."""
-        return self.battery.source
-
-    @property
-    def capacity_wh(self) -> float:
-        return self.battery.capacity_wh
 
     @property
     def wind_en(self) -> tuple[float, float]:
