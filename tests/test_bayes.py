@@ -23,7 +23,8 @@ from cosim.onboard.locate.area import Area
 from cosim.onboard.locate.bayes import DevicePosterior, Grid
 from cosim.onboard.locate.bayes_planner import BayesParams, BayesPlanner
 from cosim.onboard.locate.crb import crb_rms_m
-from cosim.onboard.locate.planner import PlannerParams
+from cosim.onboard.locate.information import circle_points, heard_fraction, predicted_power
+from cosim.onboard.locate.planner import Estimate, PlannerParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.rhythm import ProbeRhythm
 
@@ -364,6 +365,37 @@ def test_reserve_excludes_an_unreachable_candidate():
     q = _planner(100.0, 0.0)
     q.on_flight_state(wind_en=(10.0, 0.0), airspeed_mps=15.8)
     assert q._loiter_cost(centres, radii)[1].all()
+
+
+def test_a_circle_where_the_phone_cannot_be_heard_costs_the_whole_wait():
+    # A phone known to be at (500, 500), probing every 3 s: a loiter over it lasts one round (the
+    # next frame comes in seconds); one 600 m away, where it is far below the sniffer's
+    # sensitivity, keeps the drone there until the wait times out.
+    model = RadioModel()
+    p = _planner(500.0, 500.0)
+    centres = np.array([[500.0, 500.0], [1000.0, 150.0]])
+    radii = np.array([60.0, 60.0])
+    places = circle_points(centres, radii)
+    pts, w = np.array([[500.0, 500.0]]), np.array([1.0])
+    beta = np.array([[-35.0], [2.5]])  # a weak phone
+    outcomes = [(pts, w, predicted_power(pts, beta, model, places, UP_M), np.ones(places.shape[:2]), 3.0)]
+    stay = p._stay_s(outcomes, radii)
+    assert stay[0] == pytest.approx(p._round_s(radii)[0])
+    rate = heard_fraction(outcomes[0][2], model, outcomes[0][3])[1, 0] / 3.0  # frames per second, far
+    timeout = p.params.wait_timeout_s
+    assert rate * timeout < 0.1
+    assert stay[1] == pytest.approx((1.0 - math.exp(-rate * timeout)) / rate, rel=2e-3)
+    cost, _ = p._loiter_cost(centres, radii, stay)
+    cost_once, _ = p._loiter_cost(centres, radii)
+    assert cost[0] == pytest.approx(cost_once[0]) and cost[1] > cost_once[1] + 60.0
+
+
+def test_staged_acquisition_reads_information_while_the_region_is_wide():
+    p = BayesPlanner(AREA, PlannerParams(), np.random.default_rng(0), BayesParams(acquisition="staged", stage_m2=5e4))
+    for region, want in ((2e5, "information"), (4e4, "variance")):
+        p.estimates["phone"] = Estimate(0.0, 500.0, 500.0, 10, False, float("nan"), region, ())
+        assert p._acquisition("phone") == want
+    assert BayesPlanner(AREA, PlannerParams(), np.random.default_rng(0), BayesParams(acquisition="variance"))._acquisition("phone") == "variance"
 
 
 # --------------------------------------------------------------------------- 8. bad input

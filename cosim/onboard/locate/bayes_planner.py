@@ -14,13 +14,21 @@ the model, the acquisition and the stop rule:
   Estimates run from the first frame, through the scan.
 - acquisition: for candidate loiters (centres drawn from the posteriors of the
   open devices, on a ring round each estimate and uniformly over the area;
-  radii a few multiples of the loiter radius), the expected reduction of the
-  position posterior's variance (information.py; relative to each device's
-  variance and summed when several are open; the expected information gain
-  with `acquisition: information`), divided by the seconds to fly there and
-  round once in the estimated wind (energy.py's wind triangle; upwind legs are
-  slow). A candidate from which the way home would break the battery reserve
-  is never chosen.
+  radii a few multiples of the loiter radius), what the loiter is expected to
+  teach (information.py), divided by the seconds to fly there in the
+  estimated wind (energy.py's wind triangle; upwind legs are slow) and to
+  stay: once round, or until the first frame is expected when that is later,
+  at most the wait timeout (a circle where the phone cannot be heard holds the
+  drone for the whole wait). What it teaches (`acquisition`, default
+  `staged`): the expected information gain while the device's 90 % region is
+  wider than stage_m2, the expected reduction of the position variance after.
+  The variance alone, while the posterior is spread over the area, is
+  dominated by far places of little weight, and ruling those out by silence
+  outscores going back to where the phone was heard; the information alone
+  is blind to the size of a posterior that is one blob. Several devices: the
+  gains add, each variance reduction relative to the device's own variance.
+  A candidate from which the way home would break the battery reserve is
+  never chosen.
 - stop rule: a device is located when its 90 % credible region is smaller
   than region_m2 (and at least min_frames frames were heard from it).
 """
@@ -38,8 +46,9 @@ from cosim.onboard.energy import leg, leg_energy_wh
 from cosim.onboard.locate import acquisition as acq
 from cosim.onboard.locate.area import Area
 from cosim.onboard.locate.bayes import DevicePosterior, Grid, PosteriorView
-from cosim.onboard.locate.information import (POINTS, circle_points, expected_information,
-                                              expected_variance_reduction, pairwise_distances)
+from cosim.onboard.locate.information import (POINTS, circle_points, expected_information, expected_variance_reduction,
+                                              expected_wait, heard_fraction,
+                                              pairwise_distances, predicted_power)
 from cosim.onboard.locate.planner import Decision, Estimate, Planner, PlannerParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.rhythm import ProbeRhythm
@@ -70,7 +79,8 @@ class BayesParams:
     rhythm_prior_s: float = 30.0
     block_m: float | None = None
     estimate_every_s: float = 10.0
-    acquisition: str = "variance"  # variance (m^2) | information (nats), per second of flight
+    acquisition: str = "staged"  # staged | variance (m^2) | information (nats), per second of flight
+    stage_m2: float = 50000.0  # staged: information while the 90 % region is larger, variance after
     home_factor: float = 1.5  # as ReserveRule: the way home costs more than cruise
     margin_s: float = 60.0
 
@@ -82,8 +92,8 @@ class BayesParams:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
-        if self.acquisition not in ("information", "variance"):
-            bad("acquisition", "must be 'information' or 'variance'")
+        if self.acquisition not in ("information", "staged", "variance"):
+            bad("acquisition", "must be 'information', 'staged' or 'variance'")
         if not 0 < self.margin_prior <= 1:
             bad("margin_prior", "must be in (0, 1]")
         if not self.radius_factors or any(isinstance(f, bool) or not (isinstance(f, (int, float)) and 1.0 <= f <= 10.0)
@@ -257,47 +267,85 @@ class BayesPlanner(Planner):
         rho2 = np.exp(-2.0 * d / m.decorrelation_m) * m.shadowing_sigma_db**2 / (m.shadowing_sigma_db**2 + m.nugget_var)
         return (1.0 - rho2).reshape(places.shape[:2])
 
-    def _loiter_cost(self, centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(seconds to get there and fly round once, feasible under the reserve) per candidate."""
+    def _round_s(self, radii: np.ndarray) -> np.ndarray:
+        """Seconds to fly once round a circle of each radius in the estimated wind."""
+        wind = self._flight.get("wind_en", (0.0, 0.0))
+        va = self._flight.get("airspeed_mps", 15.8)
+        # Once round takes the same time wherever the circle is: one sum of chords per radius.
+        rounds = {}
+        for r in np.unique(radii):
+            ring = circle_points(np.zeros((1, 2)), np.array([r]))[0]
+            rounds[r] = sum(leg(ring[k], ring[(k + 1) % POINTS], va, wind)[0] for k in range(POINTS))
+        return np.array([rounds[r] for r in radii])
+
+    def _loiter_cost(self, centres: np.ndarray, radii: np.ndarray,
+                     stay_s: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(seconds to get there and stay, feasible under the reserve) per candidate; the stay
+        is once round unless given."""
         f = self._flight
         wind = f.get("wind_en", (0.0, 0.0))
         va = f.get("airspeed_mps", 15.8)
         pos = self._pos or (0.0, 0.0)
         power = f.get("power_w")
         check = power is not None and "remaining_wh" in f and "reserve_wh" in f and "home_en" in f
+        stay = self._round_s(radii) if stay_s is None else stay_s
         cost, ok = np.empty(len(centres)), np.ones(len(centres), bool)
-        # Once round takes the same time wherever the circle is: one sum of chords per radius.
-        rounds = {}
-        for r in np.unique(radii):
-            ring = circle_points(np.zeros((1, 2)), np.array([r]))[0]
-            rounds[r] = sum(leg(ring[k], ring[(k + 1) % POINTS], va, wind)[0] for k in range(POINTS))
+        home_wh = {}  # the way home is the same for every radius round one centre
         for i, (c, r) in enumerate(zip(centres, radii)):
             d = math.hypot(pos[0] - c[0], pos[1] - c[1])
             entry = c if d <= r else c + (np.asarray(pos) - c) * (r / d)
-            t_go, _ = leg(pos, entry, va, wind)
-            t_round = rounds[r]
-            cost[i] = t_go + t_round
-            if check:
-                e = (leg_energy_wh(pos, entry, va, wind, power) + power * t_round / 3600.0
-                     + self.bayes.home_factor * leg_energy_wh(c, f["home_en"], va, wind, power)
+            t_go, flown = leg(pos, entry, va, wind)
+            cost[i] = t_go + stay[i]
+            if check and math.isfinite(t_go):
+                key = (c[0], c[1])
+                if key not in home_wh:
+                    home_wh[key] = leg_energy_wh(c, f["home_en"], va, wind, power)
+                go_wh = power * (flown / va) ** 3 * t_go / 3600.0  # as leg_energy_wh
+                e = (go_wh + power * stay[i] / 3600.0 + self.bayes.home_factor * home_wh[key]
                      + power * self.bayes.margin_s / 3600.0)
                 ok[i] = f["remaining_wh"] - e >= f["reserve_wh"]
         return cost, ok & np.isfinite(cost)
 
-    def _best_loiter(self, active: list[str], t_s: float, timeout: bool) -> tuple[tuple[float, float], float]:
-        centres, radii = self._candidates(active)
-        cost, ok = self._loiter_cost(centres, radii)
-        places = circle_points(centres, radii)
-        va = self._flight.get("airspeed_mps", 15.8)
-        gain = np.zeros(len(centres))
+    def _outcomes(self, active: list[str], places: np.ndarray) -> list[tuple]:
+        """Per open device: particles, weights, predicted power at places, the shadowing still
+        unknown there, and its probe interval."""
+        model, out = self.bayes.radio, []
         for mac in active:
             dev = self._devices[mac]
             pts, w = dev.view.particles(self.rng, self.bayes.n_particles)
             _, beta, _ = dev.posterior.path_loss_fit(self._cells_of(pts))
-            scans = 2.0 * np.pi * radii / va / POINTS / dev.rhythm.interval_s()
-            d = pairwise_distances(pts, beta, self.bayes.radio, places, self._up, scans,
-                                   self._new_shadow_fraction(places, dev))
-            if self.bayes.acquisition == "information":
+            out.append((pts, w, predicted_power(pts, beta, model, places, self._up),
+                        self._new_shadow_fraction(places, dev), dev.rhythm.interval_s()))
+        return out
+
+    def _stay_s(self, outcomes: list[tuple], radii: np.ndarray) -> np.ndarray:
+        """Seconds the drone would stay at each candidate: at least once round, and until a frame
+        arrives or the wait times out, so a circle where nothing can be heard costs the whole
+        wait (and teaches what that much silence does)."""
+        rates = [heard_fraction(mu, self.bayes.radio, frac) / tau for _, _, mu, frac, tau in outcomes]
+        wait = expected_wait(rates, [w for _, w, *_ in outcomes], self.params.wait_timeout_s)
+        return np.maximum(self._round_s(radii), wait)
+
+    def _acquisition(self, mac: str) -> str:
+        """information or variance: staged takes the information while the device's region is
+        wide (many places still possible: the variance would chase the far ones) and the
+        variance once the region is one blob (the information is blind to its size then)."""
+        a = self.bayes.acquisition
+        if a == "staged":
+            return "information" if self.estimates[mac].region_m2 > self.bayes.stage_m2 else "variance"
+        return a
+
+    def _best_loiter(self, active: list[str], t_s: float, timeout: bool) -> tuple[tuple[float, float], float]:
+        centres, radii = self._candidates(active)
+        places = circle_points(centres, radii)
+        model = self.bayes.radio
+        seen = self._outcomes(active, places)
+        stay = self._stay_s(seen, radii)
+        cost, ok = self._loiter_cost(centres, radii, stay)
+        gain = np.zeros(len(centres))
+        for mac, (pts, w, mu, frac, tau) in zip(active, seen):
+            d = pairwise_distances(mu, model, stay / POINTS / tau, frac)
+            if self._acquisition(mac) == "information":
                 gain += expected_information(d, w)
             elif len(active) == 1:
                 gain += expected_variance_reduction(d, w, pts)

@@ -28,6 +28,8 @@ kriging variance; the cost in seconds is the planner's.
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import ndtr
+
 from cosim.onboard.locate.radio_model import RadioModel
 
 POINTS = 8
@@ -40,17 +42,45 @@ def circle_points(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return centres[:, None, :] + radii[:, None, None] * ring[None]
 
 
-def pairwise_distances(particles: np.ndarray, beta: np.ndarray, model: RadioModel, places: np.ndarray,
-                       up_m: float, scans_per_place: np.ndarray, new_shadow_frac: np.ndarray) -> np.ndarray:
-    """Bhattacharyya distances (C, M, M) between the particles' predicted outcomes of each loiter.
-
-    particles (M, 2), beta (2, M) the path loss fitted at each particle; places (C, P, 2);
-    scans_per_place (C,) expected scans heard per place; new_shadow_frac (C, P) in [0, 1], the
-    share of the shadowing variance still unknown at each place."""
+def predicted_power(particles: np.ndarray, beta: np.ndarray, model: RadioModel, places: np.ndarray,
+                    up_m: float) -> np.ndarray:
+    """Mean received power (dBm, (M, C, P)) at each place under each particle (M, 2) with its
+    fitted path loss beta (2, M); places (C, P, 2)."""
     dx = places[None, :, :, 0] - particles[:, None, None, 0]  # (M, C, P)
     dy = places[None, :, :, 1] - particles[:, None, None, 1]
     g = model.log_distance(dx, dy, up_m - model.phone_height_m)
-    mu = beta[0][:, None, None] - beta[1][:, None, None] * g
+    return beta[0][:, None, None] - beta[1][:, None, None] * g
+
+
+def heard_fraction(mu: np.ndarray, model: RadioModel, new_shadow_frac: np.ndarray) -> np.ndarray:
+    """Share of the scans sent while the drone flies each candidate's circle that would be heard,
+    (C, M), from the predicted power mu (M, C, P): the detection curve widened by the fading and by
+    the shadowing still unknown at each place (C, P)."""
+    sd = np.sqrt(model.miss_sd_db**2 + model.shadowing_sigma_db**2 * new_shadow_frac)  # (C, P)
+    return ndtr((mu - model.detect_centre_dbm) / sd[None]).mean(axis=2).T
+
+
+def expected_wait(rates: list[np.ndarray], weights: list[np.ndarray], timeout_s: float, steps: int = 16) -> np.ndarray:
+    """Expected time (s, (C,)) until the first frame of any device, at most timeout_s.
+
+    rates[k] (C, M_k): frames per second from device k under each of its particles, weights[k]
+    (M_k,); the devices independent, each a Poisson stream given its position, so the chance that
+    nothing is heard for t is the product over devices of sum_i w_i exp(-rate_i t), integrated over
+    [0, timeout_s] (midpoint rule)."""
+    t = (np.arange(steps) + 0.5) * (timeout_s / steps)
+    survive = np.ones((rates[0].shape[0], steps))
+    for r, w in zip(rates, weights):
+        survive *= np.einsum("cm,cmt->ct", np.broadcast_to(w, r.shape), np.exp(-r[:, :, None] * t))
+    return survive.sum(axis=1) * (timeout_s / steps)
+
+
+def pairwise_distances(mu: np.ndarray, model: RadioModel, scans_per_place: np.ndarray,
+                       new_shadow_frac: np.ndarray) -> np.ndarray:
+    """Bhattacharyya distances (C, M, M) between the particles' predicted outcomes of each loiter.
+
+    mu (M, C, P) the particles' predicted power at each place (predicted_power); scans_per_place
+    (C,) expected scans heard per place; new_shadow_frac (C, P) in [0, 1], the share of the
+    shadowing variance still unknown at each place."""
     c, s = model.detect_centre_dbm, model.miss_sd_db
     mu_t = c + s * np.logaddexp(0.0, (mu - c) / s)
     m = np.asarray(scans_per_place, float)[:, None]  # (C, 1)
@@ -70,17 +100,19 @@ def expected_information(d: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.maximum(-(inner @ weights), 0.0)
 
 
-def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
-    """Expected reduction (m^2) of the position posterior's variance (trace) per candidate.
-
-    After the outcome particle i would produce, particle j keeps weight w_j exp(-D_ij) (the same
-    pairwise reading of the posterior as the bound above); the expected posterior variance is
-    that reweighted spread, averaged over i."""
+def _variance_after(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> tuple[np.ndarray, float]:
+    """The position posterior's variance (trace, m^2) after the outcome particle i would produce,
+    (C, M), and now. Particle j keeps weight w_j exp(-D_ij) (the pairwise reading of the
+    posterior of the bound above)."""
     k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
     k /= k.sum(axis=2, keepdims=True)
     sq = (particles**2).sum(axis=1)
     mean = k @ particles  # (C, M, 2)
-    var_after = k @ sq - (mean**2).sum(axis=2)  # (C, M)
     m0 = weights @ particles
-    var_now = weights @ sq - m0 @ m0
-    return np.maximum(var_now - var_after @ weights, 0.0)
+    return k @ sq - (mean**2).sum(axis=2), float(weights @ sq - m0 @ m0)
+
+
+def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
+    """Expected reduction (m^2) of the position posterior's variance (trace) per candidate."""
+    after, now = _variance_after(d, weights, particles)
+    return np.maximum(now - after @ weights, 0.0)
