@@ -392,3 +392,28 @@ def test_commands_params_and_missions_get_through_a_lossy_link():
 def test_lossy_pipe_needs_its_generator():
     with pytest.raises(ValueError, match="needs rng"):
         memory_pipe(lambda: 0.0, loss_prob=0.1)
+
+
+@pytest.mark.parametrize("autopilot, ready", [(mavlink2.MAV_AUTOPILOT_PX4, True),
+                                              (mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, False)])
+def test_px4_uninit_is_a_failing_preflight_check_not_a_boot(autopilot, ready):
+    # PX4 main (HEARTBEAT.hpp) reports MAV_STATE_UNINIT whenever a pre-flight check fails - airframe
+    # 1030 before the eBee parameters: "No connection to the GCS". A real PX4 SITL sat in it for the
+    # whole 300 s the mission waits, which then ended not_ready before the user could load them.
+    clock = {"t": 0.0}
+    onboard, far = memory_pipe(lambda: clock["t"])
+    mav = mavlink2.MAVLink(far, srcSystem=1, srcComponent=1)
+    mav.heartbeat_send(mavlink2.MAV_TYPE_FIXED_WING, autopilot, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
+                       mavlink2.MAV_STATE_UNINIT)
+    mav.home_position_send(465180000, 65660000, 400000, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+    mav.global_position_int_send(1000, 465180000, 65660000, 402000, 2000, 0, 0, 0, 0)
+    link = Link(onboard)
+    link.poll()
+    if ready:
+        assert link.not_ready_for_mission() is None
+    else:
+        assert link.not_ready_for_mission() == "vehicle INITIALISING (MAV_STATE_UNINIT)"
+    mav.heartbeat_send(mavlink2.MAV_TYPE_FIXED_WING, autopilot, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
+                       mavlink2.MAV_STATE_CALIBRATING)
+    link.poll()
+    assert link.not_ready_for_mission() == "vehicle INITIALISING (MAV_STATE_CALIBRATING)"   # calibrating: wait

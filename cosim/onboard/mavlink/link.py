@@ -136,8 +136,12 @@ AIRBORNE_GROUNDSPEED_MPS = 5.0
 # MAV_CMD_NAV_TAKEOFF param1 on a plane: the minimum pitch of the climb-out (a flying wing: 12-15 deg).
 TAKEOFF_PITCH_DEG = 12.0
 # Heartbeat states of a vehicle still starting (ArduPlane reports its INITIALISING mode
-# as CALIBRATING, and UNINIT / BOOT before its GCS code runs).
+# as CALIBRATING, and UNINIT / BOOT before its GCS code runs). PX4 sends no HEARTBEAT before
+# its boot is done, and then UNINIT for as long as a pre-flight check fails (STANDBY only once
+# they pass: mavlink/streams/HEARTBEAT.hpp) - airframe 1030 fails "No connection to the GCS"
+# until the eBee parameters are loaded: not a boot, and no bar to taking a mission.
 _BOOTING_STATES = (mavlink2.MAV_STATE_UNINIT, mavlink2.MAV_STATE_BOOT, mavlink2.MAV_STATE_CALIBRATING)
+_PX4_BOOTING_STATES = (mavlink2.MAV_STATE_BOOT, mavlink2.MAV_STATE_CALIBRATING)
 _ARDUPLANE_INITIALISING = 16
 
 # Default telemetry rates the mission asks for (Hz), by message name.
@@ -406,13 +410,15 @@ class Link:
         """None when the vehicle can take a mission now, else what it still lacks (one short phrase).
 
         Ready means: identified (a HEARTBEAT), past its boot (HEARTBEAT system_status not
-        UNINIT / BOOT / CALIBRATING, and on ArduPilot not in its INITIALISING mode), home
+        UNINIT / BOOT / CALIBRATING, and on ArduPilot not in its INITIALISING mode; on PX4
+        UNINIT is a failing pre-flight check, which does not count), home
         known (a HOME_POSITION: the autopilot sets it at its first GPS fix) and a position
         seen (GLOBAL_POSITION_INT: whether it is airborne decides the take-off).
         """
         if self.vehicle is None:
             return "no vehicle HEARTBEAT yet"
-        if self.system_status in _BOOTING_STATES or (
+        booting = _PX4_BOOTING_STATES if self.flavour == "px4" else _BOOTING_STATES
+        if self.system_status in booting or (
                 self.flavour != "px4" and self.custom_mode == _ARDUPLANE_INITIALISING):
             status = mavlink2.enums["MAV_STATE"].get(self.system_status)
             return f"vehicle INITIALISING ({status.name if status else self.system_status})"
