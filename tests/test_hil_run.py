@@ -151,3 +151,25 @@ def test_sigterm_while_the_mission_starts_still_writes_the_summary(tmp_path, mon
     assert rc == 128 + signal.SIGTERM
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ended"] == "terminated" and summary["bridge"]["frames"] == 0
+
+
+@pytest.mark.parametrize("firmware, extra, link_timeout_s", [("px4", ["--connect-timeout", "77"], 77.0),
+                                                             ("ardupilot", [], None)])
+def test_px4_sitl_mission_waits_out_a_restart_as_long_as_the_bridge(tmp_path, monkeypatch, firmware, extra,
+                                                                      link_timeout_s):
+    # A PX4 SITL restart silences the mission's UDP link while the bridge waits --connect-timeout for
+    # the new PX4: the mission is given the same wait before it calls the link lost.
+    import cosim.app.hil_mission as hil_mission
+    from cosim.app.hil import Terminated
+
+    seen = {}
+
+    def capture(*args, **kwargs):
+        seen.update(kwargs)
+        raise Terminated()
+
+    monkeypatch.setattr(hil_mission, "start_mission", capture)
+    port = _free_udp_port()
+    rc = cosim_main(["hil", firmware, SCENARIO, "--airborne", "--mission", "--port", str(port), *extra,
+                     "--out", str(tmp_path / "run")])
+    assert rc == 128 + signal.SIGTERM and seen["link_timeout_s"] == link_timeout_s

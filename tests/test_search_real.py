@@ -172,6 +172,27 @@ def test_a_rejection_seen_only_in_mission_current_is_reported_and_a_restart_gets
     assert rig.link.vehicle_time_s > t_before + 3.0   # the link's vehicle clock ran on across the restart
 
 
+def test_a_px4_restart_longer_than_the_link_timeout_is_waited_for_when_the_mission_is_told(config):
+    # Real PX4 SITL, as docs/hil.md restarts it after loading the eBee parameters (shutdown, start
+    # again): its UDP link is silent for as long as that takes, 10-20 s by hand. Mission's default
+    # 5 s ended the mission as link_lost; `cosim hil px4` gives it the bridge's own reconnect wait.
+    for link_timeout_s, survives in ((None, False), (120.0, True)):
+        rig = px4_rig(config, gcs=False).run(30.0, until=lambda r: r.mission.phase == "rejected")
+        m, px4 = rig.mission, rig.plane
+        if link_timeout_s is not None:
+            m.link_timeout_s = link_timeout_s
+        px4.params["MIS_TKO_LAND_REQ"] = 0.0
+        px4.next_hb_s = px4.next_pos_s = px4.next_current_s = math.inf   # shutdown
+        rig.run(20.0)
+        if not survives:
+            assert m.terminated == "link_lost" and rig.said("no HEARTBEAT from the vehicle for 5 s")
+            continue
+        assert not m.finished and m.phase == "rejected", rig.reports
+        px4.reboot()                                                     # started again
+        rig.run(30.0, until=lambda r: r.mission.phase == "scan")
+        assert m.phase == "scan" and rig.link.restarts == 1 and len(px4.uploads) == 2 and px4.valid, rig.reports
+
+
 def test_a_mission_that_stays_rejected_ends_as_mission_rejected_with_the_vehicles_reason(config):
     short = dataclasses.replace(config, rejected_timeout_s=40.0)
     rig = px4_rig(short).run(120.0)

@@ -284,8 +284,12 @@ def _run(args) -> int:
             from cosim.app.hil_mission import start_mission
 
             url = args.mission_connect or _default_mission_url(args.firmware, args.instance)
+            # A restarted PX4 SITL is waited for (--connect-timeout) by the bridge and by the mission,
+            # whose UDP link outlives it: the restart (shutdown, start, boot) is no link loss.
+            restarts = args.firmware == "px4" and not args.serial
             mission = start_mission(world, url, out / "mission", scenario,
-                                    open_timeout_s=args.mission_connect_timeout)
+                                    open_timeout_s=args.mission_connect_timeout,
+                                    link_timeout_s=args.connect_timeout if restarts else None)
         print(f"cosim hil {args.firmware}: {scenario.name} waiting for the autopilot on "
               f"{_where(args, bridge)}; run folder {out}", flush=True)
         if args.firmware == "ardupilot":

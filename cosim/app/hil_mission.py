@@ -93,7 +93,7 @@ class HilMission:
     """The running mission thread; `stop()` ends it and returns its summary."""
 
     def __init__(self, world, connect_url: str, out_dir: Path, scenario, connect_timeout_s: float = 120.0,
-                 open_timeout_s: float = 60.0, report=None):
+                 open_timeout_s: float = 60.0, report=None, link_timeout_s: float | None = None):
         from cosim.app.search import stderr_report
 
         self.out_dir = Path(out_dir)
@@ -102,6 +102,7 @@ class HilMission:
         self.url = connect_url
         self.connect_timeout_s = connect_timeout_s  # for the first HEARTBEAT, once the port is open
         self.open_timeout_s = open_timeout_s        # for the port to open (TCP: until SITL listens)
+        self.link_timeout_s = link_timeout_s        # the Mission's link_lost silence (None: its default)
         self.report = report if report is not None else stderr_report("cosim hil: mission")
         self._stop = threading.Event()
         self.error: str | None = None
@@ -138,7 +139,8 @@ class HilMission:
             self.frames.link = link
             link.wait_vehicle(self.connect_timeout_s)
             rng = np.random.default_rng(seed_streams(self.scenario.seed)["onboard"])
-            self.mission = Mission(link, self.frames, search_config(self.scenario), logs, rng, report=say)
+            extra = {} if self.link_timeout_s is None else {"link_timeout_s": self.link_timeout_s}
+            self.mission = Mission(link, self.frames, search_config(self.scenario), logs, rng, report=say, **extra)
             while not self.mission.finished and not self._stop.is_set():
                 self.mission.tick()
                 time.sleep(POLL_PERIOD_S)
@@ -178,8 +180,13 @@ class HilMission:
         return summary
 
 
-def start_mission(world, connect_url: str, out_dir, scenario, open_timeout_s: float = 60.0) -> HilMission:
+def start_mission(world, connect_url: str, out_dir, scenario, open_timeout_s: float = 60.0,
+                  link_timeout_s: float | None = None) -> HilMission:
     """Start the onboard mission against `connect_url` (the autopilot's MAVLink port), in a thread.
 
-    open_timeout_s: how long to keep trying to open that port (TCP: until the SITL listens)."""
-    return HilMission(world, connect_url, Path(out_dir), scenario, open_timeout_s=open_timeout_s)
+    open_timeout_s: how long to keep trying to open that port (TCP: until the SITL listens).
+    link_timeout_s: the mission's link_lost silence (None: Mission's 5 s). PX4 SITL's UDP link
+    outlives a PX4 restart, which silences it for as long as the restart takes: `cosim hil px4`
+    gives the bridge's own wait for the restarted PX4 (--connect-timeout)."""
+    return HilMission(world, connect_url, Path(out_dir), scenario, open_timeout_s=open_timeout_s,
+                      link_timeout_s=link_timeout_s)

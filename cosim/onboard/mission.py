@@ -17,7 +17,7 @@ MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner decision
 becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is back
 over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
 search ends converged | budget | battery_reserve (then RTL); the mission stops
-without flying the search on link_lost (no HEARTBEAT for LINK_TIMEOUT_S),
+without flying the search on link_lost (no HEARTBEAT for `link_timeout_s`, default LINK_TIMEOUT_S),
 not_ready (not ready within `ready_timeout_s`), home_far (the vehicle's home
 is not at the scenario's area: the scan would be flown wherever home is),
 mission_refused (the vehicle answered the upload with an error, NO_SPACE
@@ -176,8 +176,10 @@ class Mission:
     """See the module docstring."""
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
-                 rng: np.random.Generator, report: Callable[[str], None] | None = None):
+                 rng: np.random.Generator, report: Callable[[str], None] | None = None,
+                 link_timeout_s: float = LINK_TIMEOUT_S):
         self.link = link
+        self.link_timeout_s = link_timeout_s  # no HEARTBEAT this long (link clock): link_lost
         self.report = report if report is not None else _quiet
         self.frames = frames
         self.config = config
@@ -246,8 +248,8 @@ class Mission:
         for event in self.link.poll():
             self._on_event(event)
         self._t_s = max(self._t_s, self.link.vehicle_time_s)
-        if self.link.connected and self.link.seconds_since_heartbeat() > LINK_TIMEOUT_S:
-            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {LINK_TIMEOUT_S:g} s "
+        if self.link.connected and self.link.seconds_since_heartbeat() > self.link_timeout_s:
+            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {self.link_timeout_s:g} s "
                                     f"(phase {self.phase})")
             return
         if self.phase == "connect" and self.link.connected:
