@@ -411,6 +411,34 @@ def test_mission_frames_come_from_the_true_track_on_the_vehicle_clock():
     assert near.size and far.size and near.mean() > far.mean()
 
 
+def test_after_an_autopilot_restart_frames_are_stamped_on_the_running_vehicle_clock():
+    # Real PX4 SITL, restarted as docs/hil.md says: the world starts again at 0 while the link's
+    # vehicle clock runs on (231 s there). Frames kept the old offset and were placed 231 s in the
+    # past, on the ground; and the true track stopped until the new world passed the old end.
+    from cosim.app.hil_mission import TrueTrackFrames
+    from cosim.bridges.mapping import Demand
+
+    sc = load_scenario(SCENARIO, CALM + ["devices.0.position=[100, 900]", "devices.0.probe.dt_s=0.5",
+                                         "devices.0.probe.eps_s=0.1"])
+    link = _FakeLink()
+    frames = TrueTrackFrames(sc, link)
+    world = world_from_scenario(sc, airborne=True)
+    demand = Demand(0.0, 0.0, world.airframe.trim.throttle_at_max_volts)
+    heard = []
+    for run, offset in enumerate((0.5, 231.0)):   # the restarted autopilot's clock continues the link's
+        if run:
+            world.reset()
+        for k in range(RATE * 10):
+            world.advance(RATE, demand)
+            frames.record(world)
+            link.vehicle_time_s = world.t_s + offset
+            if k % 40 == 0:
+                heard += [(run, f) for f in frames.frames_until(link.vehicle_time_s)]
+        assert frames.offset_s == pytest.approx(offset, abs=1e-9)
+    after = [f.t_s for run, f in heard if run == 1]
+    assert len(after) > 5 and min(after) > 231.0 and max(after) <= 231.0 + 10.0 + 1e-9
+
+
 def test_mission_hook_reports_an_autopilot_that_never_answers(tmp_path):
     from cosim.app.hil_mission import HilMission
 

@@ -12,7 +12,9 @@ on it). In lock-step the autopilot's clock is the bridge clock (PX4 takes
 HIL_SENSOR.time_usec; ArduPilot SITL advances by our JSON timestamps), but
 their zero points can differ, so the offset vehicle_time - world_time is
 measured on every call and the smallest value seen is kept (the link's
-latency only ever makes it larger).
+latency only ever makes it larger) - since the last world reset: after an
+autopilot restart the world's clock starts from 0 again while the link's
+vehicle clock runs on.
 
 The mission's own loop mirrors `cosim.app.search.run_search` (same Mission, logs,
 tlog and summary fields); only the frame source differs. (If run_search grows a
@@ -55,14 +57,16 @@ class TrueTrackFrames:
 
     def record(self, world) -> None:
         """Called by the bridge thread after each frame."""
-        if world.t_s + 1e-9 < self._next_track_t:
+        reset = self.track.n and world.t_s <= self.track._data[self.track.n - 1, 0]
+        if world.t_s + 1e-9 < self._next_track_t and not reset:
             return
         self._next_track_t = world.t_s + TRACK_PERIOD_S
         st = world.state
         with self.lock:
-            if self.track.n and world.t_s <= self.track._data[self.track.n - 1, 0]:
-                self.track.n = 0  # the world was reset (SITL restarted): a new track
+            if reset:  # the world was reset (SITL restarted): a new track, from its first frame
+                self.track.n = 0
                 self._heard_until_w = None
+                self.offset_s = math.inf  # the link's vehicle clock runs on, the world's starts again
             self.track.add(world.t_s, st.east_m, st.north_m, st.up_m)
             self.world_t_s = world.t_s
             if self._heard_until_w is None and self.track.n >= 4096:
