@@ -301,3 +301,20 @@ def test_heartbeats_stopping_while_waiting_ends_as_link_lost(config):
     rig.run(20.0)
     assert rig.mission.terminated == "link_lost" and rig.said("link lost")
 
+
+
+def test_the_search_budget_counts_from_the_launch_not_from_the_wait_for_arming(config):
+    # Real PX4 SITL after the documented steps: AUTO on the ground, disarmed until the user arms it.
+    # The planner's budget clock (started by its first input) ran from there, and the wait ate the
+    # search: it must start when the aircraft is airborne.
+    rig = Rig(config).run(20.0, until=lambda r: r.mission.phase == "scan")
+    budget_s = config.planner.budget_s
+    rig.run(budget_s + 60.0)
+    assert rig.mission.terminated is None and rig.mission.phase == "scan", rig.reports
+    assert rig.said("disarmed")
+    rig.plane.airborne = True   # armed, launched, climbing
+    rig.run(5.0)
+    t_air = rig.said("airborne")[0][0]
+    rig.run(budget_s + 60.0, until=lambda r: r.mission.terminated is not None)
+    assert rig.mission.terminated == "budget", rig.reports
+    assert rig.mission.t_end_search_s - t_air == pytest.approx(budget_s, abs=2.0)

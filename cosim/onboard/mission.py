@@ -264,7 +264,8 @@ class Mission:
             if self._takeoff_alt_m is not None:
                 self._watch_launch()
             self._take_frames()
-            self._search_step()
+            if self._launched:
+                self._search_step()
         elif self.phase == "return":
             self._take_frames()
             self._return_step()
@@ -601,6 +602,7 @@ class Mission:
             return
         if self.link.airborne:
             said.add("airborne")
+            self.planner.start_budget(self._t_s)  # the search budget counts from the launch
             self.report(f"airborne: climbing out to {self._takeoff_alt_m:g} m, then the scan")
         elif self.link.armed is False and "disarmed" not in said:
             said.add("disarmed")
@@ -616,6 +618,12 @@ class Mission:
         self.report(message)
         self._end_search(reason)
         self._finish()
+
+    @property
+    def _launched(self) -> bool:
+        """Flying the scan: an airborne start, or a ground start once airborne. Before it the planner
+        decides nothing: the wait for arming is no search (its budget counts from the launch)."""
+        return self._takeoff_alt_m is None or "airborne" in self._launch_said
 
     def _take_frames(self) -> None:
         for f in self.frames.frames_until(self._t_s):

@@ -18,7 +18,7 @@ Flow:
    successive decisions with new data, EI's next point lies within
    exploit_radius_m of the estimate (the paper's "final phase is an exploitation
    phase") and those k_stable estimates stay within delta_m (stop_rule.py).
-   budget_s, counted from the first input, ends everything.
+   budget_s, counted from the first input (or from `start_budget(t)`: a launch), ends everything.
 4. Optional: fit_hyperparams re-fits (l, sigma, sigma_f) by ML for a device every
    fit_every new points once it has fit_min_n; replace_positions() re-places all
    frames (e.g. on the RTS-smoothed track) and re-factorises.
@@ -238,6 +238,11 @@ class Planner:
     def _start_clock(self, t_s: float) -> None:
         if self._t0 is None:
             self._t0 = t_s
+
+    def start_budget(self, t_s: float) -> None:
+        """Count budget_s from t_s (s) instead of the first input: a ground start's launch (the
+        aircraft waited, disarmed, for as long as it took to arm it)."""
+        self._t0 = float(t_s)
 
     def scan_waypoints(self) -> list[tuple[float, float]]:
         """The initial scan, (east_m, north_m) NW corner first; issue it as an AUTO mission."""
