@@ -53,6 +53,7 @@ PX4_TYPES = {
     "RWTO_TKOFF": "int32",
     # src/modules/navigator/navigator_params.c, rtl_params.c, mission_params.c
     "NAV_LOITER_RAD": "float", "NAV_ACC_RAD": "float", "RTL_RETURN_ALT": "float", "MIS_TKO_LAND_REQ": "int32",
+    "RTL_LOITER_RAD": "float",
     # src/modules/commander/commander_params.c
     "NAV_DLL_ACT": "int32", "COM_ARM_WO_GPS": "int32",
     # src/modules/simulation/battery_simulator/battery_simulator_params.c (SITL builds only)
@@ -223,3 +224,12 @@ def test_reader_rejects_a_row_with_spaces_or_a_wrong_type(tmp_path):
     bad.write_text("1\t1\tNAV_DLL_ACT\t0\t4\n")
     with pytest.raises(AssertionError, match="neither 6"):
         read_rows(bad)
+
+
+@pytest.mark.parametrize("path", [SITL, HITL], ids=lambda p: p.name)
+def test_the_loiter_over_home_after_rtl_is_the_ebees_radius(path):
+    # rtl_direct.cpp holds over home at land_approach.loiter_radius_m, which is RTL_LOITER_RAD
+    # (rtl_params.c, default 80) unless a land approach sets it; NAV_LOITER_RAD is for other loiters.
+    # Both are the scenario's loiter_radius_m (paper-single: 60), as ardupilot.parm's RTL_RADIUS.
+    p = params(path)
+    assert p["RTL_LOITER_RAD"] == p["NAV_LOITER_RAD"] == 60.0

@@ -383,3 +383,8 @@ def test_search_summaries_run_on_mission_time_and_carry_the_error_when_the_truth
     assert [e for t, e in evt if t >= 35.0] == pytest.approx([20.0] * 7, abs=0.01)
     unknown, none = device_summaries(mission, scenario, None)   # pcap / iface: no truth, no errors
     assert none is None and "error_m" not in unknown[0] and unknown[0]["n_frames"] == 20
+
+
+def test_a_px4_on_the_ground_in_auto_is_armed_from_its_own_shell(config):
+    rig = px4_rig(config, land_req=0).run(30.0, until=lambda r: r.said("disarmed"))
+    assert "`commander arm` in PX4's pxh shell" in rig.said("disarmed")[0][1], rig.reports

@@ -606,7 +606,8 @@ class Mission:
             self.report(f"airborne: climbing out to {self._takeoff_alt_m:g} m, then the scan")
         elif self.link.armed is False and "disarmed" not in said:
             said.add("disarmed")
-            self.report("on the ground in AUTO but disarmed: arm the aircraft (e.g. MAVProxy `arm throttle`) "
+            how = "`commander arm` in PX4's pxh shell" if self.link.flavour == "px4" else "MAVProxy `arm throttle`"
+            self.report(f"on the ground in AUTO but disarmed: arm the aircraft (e.g. {how}) "
                         "and the autopilot launches on the NAV_TAKEOFF; the mission never arms it")
         elif self.link.armed and "armed" not in said:
             said.add("armed")
