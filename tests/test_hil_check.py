@@ -1,6 +1,7 @@
 """tools/hil_check.py: its checks on small synthetic run folders (summary.json, track.csv, a
 flight.tlog written with pymavlink), a pass and a fail for each; its bad-input exits; and one
-end-to-end flight against a real ArduPlane SITL build, skipped unless COSIM_ARDUPILOT names one."""
+end-to-end flight each against real ArduPlane and PX4 SITL builds, skipped unless COSIM_ARDUPILOT /
+COSIM_PX4 names one."""
 
 from __future__ import annotations
 
@@ -187,6 +188,44 @@ def test_reserve_rule_alive():
     assert not c["pass"] and "impossible" in c["detail"] and "negative" in c["detail"]
 
 
+def write_battery_tlog(path: Path, currents_ca, consumed_mah=None, arm_at=3):
+    """HEARTBEAT + SYS_STATUS + BATTERY_STATUS of the vehicle, one second apart, with these currents (cA)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    mav = mav2.MAVLink(None, srcSystem=1, srcComponent=1)
+    with path.open("wb") as f:
+        t = 1_700_000_000_000_000
+        for i, c in enumerate(currents_ca):
+            t += 1_000_000
+            used = consumed_mah(i) if consumed_mah else 10 * i
+            for msg in (mav2.MAVLink_heartbeat_message(mav2.MAV_TYPE_FIXED_WING, mav2.MAV_AUTOPILOT_PX4,
+                                                       ARMED if i >= arm_at else 1, 0, mav2.MAV_STATE_ACTIVE, 3),
+                        mav2.MAVLink_sys_status_message(DP, DP, DP, 200, 12000, c, 90, 0, 0, 0, 0, 0, 0),
+                        mav2.MAVLink_battery_status_message(254, 0, 0, 32767, [4000] * 3 + [65535] * 7, c, used, -1,
+                                                            90)):
+                f.write(struct.pack(">Q", t) + msg.pack(mav))
+
+
+def test_reserve_rule_alive_judges_the_battery_telemetry_in_flight(tmp_path):
+    # As PX4 SITL after docs/hil.md's steps: its own simulated battery (-100 cA, negative charge)
+    # until the restart SIM_BAT_ENABLE 0 needs, then our pack, whose windmilling motor sometimes
+    # charges it (a negative current: read as unknown, one V * I sample lost).
+    before = [-100] * 3
+    def run(name, currents, consumed=None):
+        write_battery_tlog(tmp_path / name, before + currents, consumed, arm_at=3)
+        return hc.check_reserve_rule(SUMMARY, hc.read_tlog(tmp_path / name))
+    c = run("ok.tlog", [800] * 30 + [-40] + [700] * 10)
+    assert c["pass"], c
+    assert "before arming (not flown on)" in c["detail"] and "negative currents read as unknown" in c["detail"]
+    c = run("fake.tlog", [800] * 30, consumed=lambda i: -63 if i > 10 else 5)   # a simulator in flight
+    assert not c["pass"] and "impossible battery values in flight" in c["detail"]
+    assert "BATTERY_STATUS.current_consumed: negative" in c["detail"]
+    c = run("regen.tlog", [800] * 10 + [-40] * 5)                               # 1/3 of the currents unusable
+    assert not c["pass"] and "under 90%" in c["detail"]
+    write_battery_tlog(tmp_path / "never.tlog", [800] * 5, arm_at=100)
+    c = hc.check_reserve_rule(SUMMARY, hc.read_tlog(tmp_path / "never.tlog"))
+    assert not c["pass"] and "after arming" in c["detail"]
+
+
 def test_wind_received(tmp_path):
     write_tlog(tmp_path / "w.tlog")
     c = hc.check_wind(hc.read_tlog(tmp_path / "w.tlog"))
@@ -223,9 +262,33 @@ def test_analyse_mode_exits_1_when_a_check_fails(tmp_path, capsys):
     assert [c["name"] for c in out["checks"] if not c["pass"]] == ["wind_received"]
 
 
-def test_px4_is_not_implemented_and_exits_2(capsys):
-    assert hc.main(["--px4", "/somewhere/PX4-Autopilot"]) == 2
-    assert "not implemented yet: no PX4 build was available to verify it" in capsys.readouterr().err
+def test_a_missing_px4_build_exits_2_naming_the_path(tmp_path, capsys):
+    assert hc.main(["--px4", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "build" / "px4_sitl_default" / "bin" / "px4") in err and err.count("\n") == 1
+    binary = tmp_path / "build" / "px4_sitl_default" / "bin" / "px4"
+    binary.parent.mkdir(parents=True)
+    binary.write_text("#!/bin/sh\n")
+    binary.chmod(0o755)
+    assert hc.main(["--px4", str(tmp_path)]) == 2
+    assert "init.d-posix/rcS" in capsys.readouterr().err
+
+
+def test_the_px4_command_is_make_px4_sitl_nones_binary_in_its_own_rootfs(tmp_path):
+    # `make px4_sitl none` runs build/px4_sitl_default/bin/px4 in .../rootfs with the build's etc
+    # (platforms/posix/CMakeLists.txt, main.cpp); the check gives it the run folder's rootfs instead.
+    b = Path("/px4/build/px4_sitl_default")
+    assert hc.px4_command(b / "bin" / "px4", b / "etc", tmp_path / "px4") == [
+        "/px4/build/px4_sitl_default/bin/px4", "-d", "-w", str(tmp_path / "px4"), "/px4/build/px4_sitl_default/etc"]
+    assert hc.PX4_ENV == {"PX4_SYS_AUTOSTART": "1030", "PX4_SIM_MODEL": "plane"}
+
+
+def test_px4_parameter_rows_are_what_the_documented_awk_line_reads():
+    awk = subprocess.run(["awk", "-F\t", "!/^#/ && NF == 5 {print $3, $4}", str(hc.PX4_PARAMS)],
+                         capture_output=True, text=True, check=True).stdout.split("\n")
+    rows = hc.read_px4_params()
+    assert [f"{n} {v}" for n, v in rows] == [ln for ln in awk if ln]
+    assert ("MIS_TKO_LAND_REQ", "0") in rows and ("SIM_BAT_ENABLE", "0") in rows and len(rows) > 40
 
 
 def test_a_missing_binary_exits_2_naming_the_path(tmp_path, capsys):
@@ -272,3 +335,20 @@ def test_end_to_end_against_real_arduplane_sitl(tmp_path):
     report = json.loads(r.stdout)
     assert r.returncode == 0, json.dumps(report["checks"], indent=1) + r.stderr[-3000:]
     assert report["pass"] and len(report["checks"]) == 7
+
+
+_PX4 = os.environ.get("COSIM_PX4")
+
+
+@pytest.mark.skipif(not (_PX4 and (Path(_PX4) / "build" / "px4_sitl_default" / "bin" / "px4").is_file()),
+                    reason="needs a real PX4 SITL build: set COSIM_PX4 to a PX4-Autopilot checkout with "
+                           "build/px4_sitl_default/bin/px4 (make px4_sitl_default); flies ~2 min of real time "
+                           "and uses PX4 instance 0 (/tmp/px4-sock-0) and UDP 14550")
+@pytest.mark.timeout(1500)
+def test_end_to_end_against_real_px4_sitl(tmp_path):
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "hil_check.py"), "--px4", _PX4,
+                        "--search-s", "240", "--duration", "480", "--out", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=1400)
+    report = json.loads(r.stdout)
+    assert r.returncode == 0, json.dumps(report["checks"], indent=1) + r.stderr[-3000:]
+    assert report["pass"] and len(report["checks"]) == 7 and report["params_after_restart"] == "all kept"
