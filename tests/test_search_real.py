@@ -170,6 +170,9 @@ def test_a_rejection_seen_only_in_mission_current_is_reported_and_a_restart_gets
     assert rig.said("the vehicle restarted") and px4.clears == 1 and len(px4.uploads) == 2 and px4.valid
     assert px4.counts[-1] >= px4.boot_s   # uploaded once the restarted vehicle was past its boot (its own clock)
     assert rig.link.vehicle_time_s > t_before + 3.0   # the link's vehicle clock ran on across the restart
+    rig.run(5.0)
+    said = [t for t, _ in rig.said("on the ground in AUTO but disarmed")]
+    assert len(said) == 2 and said[1] > rig.said("the vehicle restarted")[0][0]   # when to arm, after the restart
 
 
 def test_a_px4_restart_longer_than_the_link_timeout_is_waited_for_when_the_mission_is_told(config):

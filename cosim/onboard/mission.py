@@ -547,6 +547,7 @@ class Mission:
         self._clear_first = True
         if not self._scan_progressed:
             self.t_start_s = None
+            self._launch_said -= {"disarmed", "armed"}  # said again for the new upload: when to arm
 
     def _on_restart(self, ev: tm.VehicleRestart) -> None:
         if self.phase in ("connect", "wait") or self.finished:
