@@ -508,9 +508,13 @@ def read_px4_params(path: Path = PX4_PARAMS) -> list[tuple[str, str]]:
 
 
 def px4_client(binary: Path, module: str, *argv: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess:
-    """bin/px4-MODULE ARGV...: a command to the running PX4 (instance 0), as pxh would run it."""
-    return subprocess.run([str(binary.parent / f"px4-{module}"), *argv], capture_output=True, text=True,
-                          timeout=timeout_s, stdin=subprocess.DEVNULL)
+    """bin/px4-MODULE ARGV...: a command to the running PX4 (instance 0), as pxh would run it
+    (exit status -1 if PX4 does not answer within timeout_s)."""
+    cmd = [str(binary.parent / f"px4-{module}"), *argv]
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        return subprocess.CompletedProcess(cmd, -1, "", f"no answer from PX4 within {timeout_s:g} s")
 
 
 def wait_px4_started(proc: subprocess.Popen, log_path: Path, mark: int, timeout_s: float = 120.0) -> None:
@@ -558,8 +562,8 @@ def stop_px4(proc: subprocess.Popen, binary: Path, grace_s: float = 20.0) -> Non
     if proc.poll() is not None:
         return
     log("stopping PX4 (px4-shutdown)")
+    px4_client(binary, "shutdown", timeout_s=10.0)
     try:
-        px4_client(binary, "shutdown", timeout_s=10.0)
         proc.wait(grace_s)
     except subprocess.TimeoutExpired:
         stop(proc, "PX4", 10.0)
