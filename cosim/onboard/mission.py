@@ -17,7 +17,7 @@ MAV_MISSION_NO_SPACE; then AUTO) -> scan -> search (each planner decision
 becomes a DO_REPOSITION circle) -> return (RTL, until the aircraft is back
 over home) -> done. `terminated` says why it ended (`TERMINATIONS`): the
 search ends converged | budget | battery_reserve (then RTL); the mission stops
-without flying the search on link_lost (no HEARTBEAT for LINK_TIMEOUT_S),
+without flying the search on link_lost (no HEARTBEAT for `link_timeout_s`, default LINK_TIMEOUT_S),
 not_ready (not ready within `ready_timeout_s`), home_far (the vehicle's home
 is not at the scenario's area: the scan would be flown wherever home is),
 mission_refused (the vehicle answered the upload with an error, NO_SPACE
@@ -176,8 +176,10 @@ class Mission:
     """See the module docstring."""
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
-                 rng: np.random.Generator, report: Callable[[str], None] | None = None):
+                 rng: np.random.Generator, report: Callable[[str], None] | None = None,
+                 link_timeout_s: float = LINK_TIMEOUT_S):
         self.link = link
+        self.link_timeout_s = link_timeout_s  # no HEARTBEAT this long (link clock): link_lost
         self.report = report if report is not None else _quiet
         self.frames = frames
         self.config = config
@@ -246,8 +248,8 @@ class Mission:
         for event in self.link.poll():
             self._on_event(event)
         self._t_s = max(self._t_s, self.link.vehicle_time_s)
-        if self.link.connected and self.link.seconds_since_heartbeat() > LINK_TIMEOUT_S:
-            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {LINK_TIMEOUT_S:g} s "
+        if self.link.connected and self.link.seconds_since_heartbeat() > self.link_timeout_s:
+            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {self.link_timeout_s:g} s "
                                     f"(phase {self.phase})")
             return
         if self.phase == "connect" and self.link.connected:
@@ -262,7 +264,8 @@ class Mission:
             if self._takeoff_alt_m is not None:
                 self._watch_launch()
             self._take_frames()
-            self._search_step()
+            if self._launched:
+                self._search_step()
         elif self.phase == "return":
             self._take_frames()
             self._return_step()
@@ -544,6 +547,7 @@ class Mission:
         self._clear_first = True
         if not self._scan_progressed:
             self.t_start_s = None
+            self._launch_said -= {"disarmed", "armed"}  # said again for the new upload: when to arm
 
     def _on_restart(self, ev: tm.VehicleRestart) -> None:
         if self.phase in ("connect", "wait") or self.finished:
@@ -599,10 +603,12 @@ class Mission:
             return
         if self.link.airborne:
             said.add("airborne")
+            self.planner.start_budget(self._t_s)  # the search budget counts from the launch
             self.report(f"airborne: climbing out to {self._takeoff_alt_m:g} m, then the scan")
         elif self.link.armed is False and "disarmed" not in said:
             said.add("disarmed")
-            self.report("on the ground in AUTO but disarmed: arm the aircraft (e.g. MAVProxy `arm throttle`) "
+            how = "`commander arm` in PX4's pxh shell" if self.link.flavour == "px4" else "MAVProxy `arm throttle`"
+            self.report(f"on the ground in AUTO but disarmed: arm the aircraft (e.g. {how}) "
                         "and the autopilot launches on the NAV_TAKEOFF; the mission never arms it")
         elif self.link.armed and "armed" not in said:
             said.add("armed")
@@ -614,6 +620,12 @@ class Mission:
         self.report(message)
         self._end_search(reason)
         self._finish()
+
+    @property
+    def _launched(self) -> bool:
+        """Flying the scan: an airborne start, or a ground start once airborne. Before it the planner
+        decides nothing: the wait for arming is no search (its budget counts from the launch)."""
+        return self._takeoff_alt_m is None or "airborne" in self._launch_said
 
     def _take_frames(self) -> None:
         for f in self.frames.frames_until(self._t_s):
