@@ -12,6 +12,7 @@ import math
 import os
 import struct
 import subprocess
+import types
 import sys
 from pathlib import Path
 
@@ -281,6 +282,19 @@ def test_the_px4_command_is_make_px4_sitl_nones_binary_in_its_own_rootfs(tmp_pat
     assert hc.px4_command(b / "bin" / "px4", b / "etc", tmp_path / "px4") == [
         "/px4/build/px4_sitl_default/bin/px4", "-d", "-w", str(tmp_path / "px4"), "/px4/build/px4_sitl_default/etc"]
     assert hc.PX4_ENV == {"PX4_SYS_AUTOSTART": "1030", "PX4_SIM_MODEL": "plane"}
+
+
+def test_speed_paces_the_bridge_and_stretches_px4s_timeouts_together(tmp_path, capsys):
+    # docs/hil.md pairs `cosim hil px4 --speed X` with PX4_SIM_SPEED_FACTOR=X; the check runs the pair.
+    args = types.SimpleNamespace(scenario="s.yaml", search_s=240.0, duration=480.0, set=[], speed=4.0)
+    cmd = hc.bridge_command("px4", args, tmp_path)
+    assert cmd[cmd.index("--speed") + 1] == "4"
+    assert "--speed" not in hc.bridge_command("px4", types.SimpleNamespace(**{**vars(args), "speed": None}), tmp_path)
+    for argv in (["--ardupilot", str(tmp_path), "--speed", "4"], ["--px4", str(tmp_path), "--speed", "0"],
+                 ["--px4", str(tmp_path), "--speed", "nan"]):
+        assert hc.main(argv) == 2
+        err = capsys.readouterr().err
+        assert "--speed" in err and err.count("\n") == 1, argv
 
 
 def test_px4_parameter_rows_are_what_the_documented_awk_line_reads():

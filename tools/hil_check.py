@@ -426,7 +426,8 @@ def bridge_command(firmware: str, args, out: Path) -> list[str]:
     """`cosim hil FIRMWARE SCENARIO --mission ...` as this check runs it."""
     return [sys.executable, "-m", "cosim", "hil", firmware, str(args.scenario), "--mission",
             "--set", f"budget.search_s={args.search_s:g}", "--duration", f"{args.duration:g}",
-            "--out", str(out), *[a for s in args.set for a in ("--set", s)]]
+            "--out", str(out), *[a for s in args.set for a in ("--set", s)],
+            *(["--speed", f"{args.speed:g}"] if args.speed else [])]
 
 
 def start_bridge(cmd: list[str], out: Path, bridge_log) -> subprocess.Popen:
@@ -609,9 +610,11 @@ def fly_px4(args, binary: Path, etc: Path, out: Path) -> dict:
     rootfs.mkdir(exist_ok=True)
     bridge_cmd = bridge_command("px4", args, out)
     px4_cmd = px4_command(binary, etc, rootfs)
-    env = dict(os.environ, **PX4_ENV)
+    # PX4's timeouts are wall-clock: stretched by its own factor when the bridge paces the run at X.
+    px4_env = {**PX4_ENV, **({"PX4_SIM_SPEED_FACTOR": f"{args.speed:g}"} if args.speed else {})}
+    env = dict(os.environ, **px4_env)
     (out / "hil_check_commands.txt").write_text(
-        " ".join(bridge_cmd) + "\n" + " ".join(f"{k}={v}" for k, v in PX4_ENV.items()) + " " + " ".join(px4_cmd) + "\n")
+        " ".join(bridge_cmd) + "\n" + " ".join(f"{k}={v}" for k, v in px4_env.items()) + " " + " ".join(px4_cmd) + "\n")
     bridge_log, px4_log_path = (out / "bridge.log").open("w"), rootfs / "px4.log"
     px4_log = px4_log_path.open("w")
     bridge = px4 = None
@@ -675,12 +678,18 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=480.0, help="simulated seconds to fly (default 480)")
     p.add_argument("--arm-timeout", type=float, default=240.0, help="wall seconds to get the aircraft armed")
     p.add_argument("--out", help="run folder (default runs/hil-check-<time>)")
+    p.add_argument("--speed", type=float, default=None,
+                   help="PX4 only: pace the bridge at X times real time (cosim hil --speed X) and run PX4 "
+                        "with PX4_SIM_SPEED_FACTOR=X, as docs/hil.md pairs them (default: free-running)")
     args = p.parse_args(argv)
     sys.path.insert(0, str(REPO))
     from cosim.errors import UserError
     from cosim.scenario import load_scenario
 
     try:
+        if args.speed is not None and not (args.px4 and math.isfinite(args.speed) and args.speed > 0):
+            raise BadInput(f"--speed {args.speed:g}: a factor > 0, with --px4 only (ArduPilot SITL paces "
+                           "itself: its --speedup)")
         if not (args.search_s > 0 and args.duration > args.search_s):
             raise BadInput(f"--duration {args.duration:g} must be longer than --search-s {args.search_s:g} "
                            "(the return and the loiter fly after the search)")
