@@ -170,6 +170,30 @@ def test_a_rejection_seen_only_in_mission_current_is_reported_and_a_restart_gets
     assert rig.said("the vehicle restarted") and px4.clears == 1 and len(px4.uploads) == 2 and px4.valid
     assert px4.counts[-1] >= px4.boot_s   # uploaded once the restarted vehicle was past its boot (its own clock)
     assert rig.link.vehicle_time_s > t_before + 3.0   # the link's vehicle clock ran on across the restart
+    rig.run(5.0)
+    said = [t for t, _ in rig.said("on the ground in AUTO but disarmed")]
+    assert len(said) == 2 and said[1] > rig.said("the vehicle restarted")[0][0]   # when to arm, after the restart
+
+
+def test_a_px4_restart_longer_than_the_link_timeout_is_waited_for_when_the_mission_is_told(config):
+    # Real PX4 SITL, as docs/hil.md restarts it after loading the eBee parameters (shutdown, start
+    # again): its UDP link is silent for as long as that takes, 10-20 s by hand. Mission's default
+    # 5 s ended the mission as link_lost; `cosim hil px4` gives it the bridge's own reconnect wait.
+    for link_timeout_s, survives in ((None, False), (120.0, True)):
+        rig = px4_rig(config, gcs=False).run(30.0, until=lambda r: r.mission.phase == "rejected")
+        m, px4 = rig.mission, rig.plane
+        if link_timeout_s is not None:
+            m.link_timeout_s = link_timeout_s
+        px4.params["MIS_TKO_LAND_REQ"] = 0.0
+        px4.next_hb_s = px4.next_pos_s = px4.next_current_s = math.inf   # shutdown
+        rig.run(20.0)
+        if not survives:
+            assert m.terminated == "link_lost" and rig.said("no HEARTBEAT from the vehicle for 5 s")
+            continue
+        assert not m.finished and m.phase == "rejected", rig.reports
+        px4.reboot()                                                     # started again
+        rig.run(30.0, until=lambda r: r.mission.phase == "scan")
+        assert m.phase == "scan" and rig.link.restarts == 1 and len(px4.uploads) == 2 and px4.valid, rig.reports
 
 
 def test_a_mission_that_stays_rejected_ends_as_mission_rejected_with_the_vehicles_reason(config):
@@ -362,3 +386,8 @@ def test_search_summaries_run_on_mission_time_and_carry_the_error_when_the_truth
     assert [e for t, e in evt if t >= 35.0] == pytest.approx([20.0] * 7, abs=0.01)
     unknown, none = device_summaries(mission, scenario, None)   # pcap / iface: no truth, no errors
     assert none is None and "error_m" not in unknown[0] and unknown[0]["n_frames"] == 20
+
+
+def test_a_px4_on_the_ground_in_auto_is_armed_from_its_own_shell(config):
+    rig = px4_rig(config, land_req=0).run(30.0, until=lambda r: r.said("disarmed"))
+    assert "`commander arm` in PX4's pxh shell" in rig.said("disarmed")[0][1], rig.reports
