@@ -17,10 +17,18 @@ import yaml
 from cosim.errors import UserError
 
 _MISSING = object()
+# A scenario has a few hundred values. Aliases of aliases can make a small file expand to
+# billions ("billion laughs"); past this many values it is not a scenario.
+MAX_VALUES = 100_000
 
 
-def _to_python(node, path: tuple, lines: dict, source: str):
-    lines[path] = node.start_mark.line + 1
+def _to_python(node, path: tuple, lines: dict, source: str, active: frozenset = frozenset()):
+    line = lines[path] = node.start_mark.line + 1
+    if len(lines) > MAX_VALUES:
+        raise UserError(f"{source}, line {line}: more than {MAX_VALUES} values (aliases expanding without end?)")
+    if id(node) in active:  # an alias of its own ancestor (`&a [*a]`): the tree would be infinite
+        raise UserError(f"{source}, line {line}: {dotted(path) or 'the document'} refers to itself (a recursive alias)")
+    active = active | {id(node)}
     if isinstance(node, yaml.MappingNode):
         out = {}
         for key_node, value_node in node.value:
@@ -29,11 +37,15 @@ def _to_python(node, path: tuple, lines: dict, source: str):
             key = key_node.value
             if key in out:
                 raise UserError(f"{source}, line {key_node.start_mark.line + 1}: duplicate key {'.'.join(map(str, path + (key,)))}")
-            out[key] = _to_python(value_node, path + (key,), lines, source)
+            out[key] = _to_python(value_node, path + (key,), lines, source, active)
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_to_python(item, path + (i,), lines, source) for i, item in enumerate(node.value)]
-    return yaml.safe_load(yaml.serialize(node))
+        return [_to_python(item, path + (i,), lines, source, active) for i, item in enumerate(node.value)]
+    try:
+        return yaml.safe_load(yaml.serialize(node))
+    except yaml.YAMLError as exc:  # a scalar the safe loader will not build (`!!binary` garbage, a stray `...`)
+        raise UserError(f"{source}, line {line}: {dotted(path) or 'the document'}: cannot read this value "
+                        f"({getattr(exc, 'problem', None) or exc})") from None
 
 
 def dotted(path: tuple) -> str:
@@ -94,10 +106,15 @@ def load_yaml(text: str, source: str) -> Doc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{source}, line {mark.line + 1}" if mark else source
         raise UserError(f"{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    except RecursionError:  # PyYAML's composer recurses once per level: `[[[[...` a thousand deep
+        raise UserError(f"{source}: nested too deeply to be a scenario") from None
     if root is None:
         raise UserError(f"{source}: the file is empty")
     lines: dict = {}
-    data = _to_python(root, (), lines, source)
+    try:
+        data = _to_python(root, (), lines, source)
+    except RecursionError:
+        raise UserError(f"{source}: nested too deeply to be a scenario") from None
     if not isinstance(data, dict):
         raise UserError(f"{source}, line 1: a scenario is a mapping of sections (area, flight, devices, ...)")
     return Doc(data, source, lines)

@@ -248,6 +248,11 @@ class Px4HilBridge:
             self._last_controls_t_us = msg.time_usec
             return True
         if mtype == "COMMAND_LONG" and msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            # param1 / param2 come off the wire: NaN or inf in them is refused (int(nan) would raise).
+            if not (math.isfinite(msg.param1) and math.isfinite(msg.param2)):
+                self._send(self.mav.command_ack_encode(msg.command, mavlink2.MAV_RESULT_DENIED, 0, 0,
+                                                       msg.get_srcSystem(), msg.get_srcComponent()))
+                return False
             if int(msg.param1) == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION:
                 us = msg.param2
                 self.truth_period_s = None if us < 0 else (us / 1e6 if us > 0 else 1.0 / 50.0)

@@ -56,7 +56,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.sim.flight.gps import EkfPositionModel, GpsModel
-from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7
+from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7, latlon_ok
 from cosim.sim.mavlink.param_protocol import ParamProtocol
 
 SYSID = 1
@@ -480,7 +480,7 @@ class MavlinkVehicle:
     def _reposition(self, frame: int, p: list[float], x: int, y: int, z: float) -> int:
         # ArduPlane handle_command_int_do_reposition: DENIED for a bad location or
         # frame; FAILED unless the change-mode flag is set or we are already GUIDED.
-        if not (-900_000_000 <= x <= 900_000_000 and -1_800_000_000 <= y <= 1_800_000_000) or (x == 0 and y == 0):
+        if not latlon_ok(x, y) or (x == 0 and y == 0):
             return R.MAV_RESULT_DENIED
         try:
             up_m = self._up_from_frame(frame, z)

@@ -105,6 +105,11 @@ class MissionProtocol:
                 lat_e7, lon_e7 = msg.x, msg.y
             else:
                 lat_e7, lon_e7 = deg_e7(msg.x), deg_e7(msg.y)
+            if not latlon_ok(lat_e7, lon_e7):   # ArduPilot: MAV_MISSION_INVALID_PARAM5_X / PARAM6_Y
+                bad_lat = not -900_000_000 <= lat_e7 <= 900_000_000
+                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_PARAM5_X if bad_lat
+                                  else mavlink2.MAV_MISSION_INVALID_PARAM6_Y)
+                return
             if msg.current in (2, 3):
                 self._guided_item(msg, lat_e7, lon_e7, src)
                 return
@@ -201,6 +206,22 @@ class MissionProtocol:
         self._send(self._mav.mission_request_int_encode(up["src"][0], up["src"][1], len(up["items"])))
 
 
+# What deg_e7 gives for a float that is no coordinate (inf, 1e30): outside every valid range,
+# so the location checks below refuse it, as ArduPilot's check_latlng does.
+INVALID_E7 = 2**31
+
+
 def deg_e7(deg: float) -> int:
-    """Degrees -> MAVLink's 1e7 degrees; NaN (a float field left unset) -> 0."""
-    return 0 if math.isnan(deg) else int(round(deg * 1e7))
+    """Degrees -> MAVLink's 1e7 degrees; NaN (a float field left unset) -> 0; inf or a value
+    beyond +-214 degrees -> INVALID_E7 (int() of it would raise, and a command carrying it
+    comes from outside: refuse it, never crash on it)."""
+    if math.isnan(deg):
+        return 0
+    if not -214.0 < deg < 214.0:
+        return INVALID_E7
+    return int(round(deg * 1e7))
+
+
+def latlon_ok(lat_e7: int, lon_e7: int) -> bool:
+    """A location ArduPilot would take (AP_Location check_latlng): |lat| <= 90, |lon| <= 180 degrees."""
+    return -900_000_000 <= lat_e7 <= 900_000_000 and -1_800_000_000 <= lon_e7 <= 1_800_000_000

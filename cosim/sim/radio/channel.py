@@ -25,6 +25,7 @@ not depend on how the caller slices time.
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -163,14 +164,20 @@ def load_survey_csv(path: str | Path) -> dict[str, np.ndarray]:
             rows = {"distance_m": [], "rssi_dbm": [], "t_s": []}
             for line_no, row in enumerate(reader, start=2):
                 try:
-                    rows["distance_m"].append(float(row["distance_m"]))
-                    rows["rssi_dbm"].append(float(row["rssi_dbm"]))
-                    if has_t:
-                        rows["t_s"].append(float(row["t_s"]))
+                    values = [float(row[k]) for k in (("distance_m", "rssi_dbm", "t_s") if has_t else
+                                                       ("distance_m", "rssi_dbm"))]
                 except (TypeError, ValueError):
                     raise UserError(f"{path}, line {line_no}: not a number in {dict(row)}") from None
+                if not all(map(math.isfinite, values)):  # float() takes 'nan' and 'inf': no distance is
+                    raise UserError(f"{path}, line {line_no}: not a finite number in {dict(row)}")
+                for k, v in zip(("distance_m", "rssi_dbm", "t_s"), values):
+                    rows[k].append(v)
     except OSError as exc:
         raise UserError(f"survey CSV {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:  # a binary file given as the survey
+        raise UserError(f"survey CSV {path}: not a text file ({exc.reason} at byte {exc.start})") from None
+    except csv.Error as exc:           # a NUL byte, a runaway quoted field
+        raise UserError(f"survey CSV {path}: not a CSV file ({exc})") from None
     if len(rows["distance_m"]) < 20:
         raise UserError(f"{path}: a survey needs at least 20 rows, got {len(rows['distance_m'])}")
     out = {k: np.asarray(v) for k, v in rows.items() if v}
