@@ -19,7 +19,7 @@ from cosim.errors import UserError
 _MISSING = object()
 # A scenario has a few hundred values. Aliases of aliases can make a small file expand to
 # billions ("billion laughs"); past this many values it is not a scenario.
-MAX_VALUES = 100_000
+MAX_VALUES = 10_000
 
 
 def _to_python(node, path: tuple, lines: dict, source: str, active: frozenset = frozenset()):

@@ -45,6 +45,10 @@ class MemoryEnd:
     """One end of an in-memory byte pipe (see `memory_pipe`)."""
 
     description = "memory"
+    # What may wait unread at an end. A lock-stepped peer reads every tick (a few hundred bytes);
+    # a writer that floods a reader that stopped reading loses its writes past this, counted
+    # in `writes_dropped_full`, as a radio's full buffer drops packets - memory stays bounded.
+    MAX_INBOX_BYTES = 1 << 20
 
     def __init__(self, clock: Callable[[], float] | None, loss_prob: float = 0.0, rng=None):
         self._inbox = bytearray()
@@ -53,6 +57,7 @@ class MemoryEnd:
         self.closed = False
         self.bytes_written = 0
         self.writes_dropped = 0
+        self.writes_dropped_full = 0
         self._loss_prob = loss_prob
         self._rng = rng
 
@@ -61,6 +66,9 @@ class MemoryEnd:
             return  # a closed pipe swallows bytes, like a dead radio link
         if self._loss_prob > 0.0 and self._rng.random() < self._loss_prob:
             self.writes_dropped += 1  # one write = one MAVLink packet: lost whole, as on a radio link
+            return
+        if len(self.peer._inbox) + len(data) > self.MAX_INBOX_BYTES:
+            self.writes_dropped_full += 1
             return
         self.peer._inbox += data
         self.bytes_written += len(data)

@@ -27,6 +27,10 @@ from cosim.errors import UserError
 
 MISSION_RETRY_S = 1.0       # re-request a stalled mission item after this long
 MISSION_MAX_RETRIES = 5
+# The most items an upload may announce: our bound (ArduPlane's depends on its storage), so a
+# MISSION_COUNT of 65535 from anyone on the link cannot make us hold 65535 items. Answered
+# MAV_MISSION_NO_SPACE, as ArduPlane answers a mission too big for it.
+MISSION_MAX_ITEMS = 1000
 
 
 class MissionProtocol:
@@ -93,6 +97,8 @@ class MissionProtocol:
         if kind == "MISSION_COUNT":
             if mission_type != mavlink2.MAV_MISSION_TYPE_MISSION:
                 self._mission_ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mission_type)
+            elif msg.count > MISSION_MAX_ITEMS:
+                self._mission_ack(src, mavlink2.MAV_MISSION_NO_SPACE)
             elif msg.count == 0:
                 self.items = []
                 self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
