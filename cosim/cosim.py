@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.frames import Frame
-from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.link import ONBOARD_COMPID, ONBOARD_SYSID, Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.locate.bayes_planner import BayesPlanner
@@ -32,6 +32,7 @@ from cosim.onboard.locate.planner import Area, PlannerParams
 from cosim.onboard.mavlink.tlog import TlogWriter
 from cosim.onboard.mavlink.transport import memory_pipe
 from cosim.scenario import Scenario
+from cosim.sim.mavlink.endpoint import LOG_EPOCH_S
 from cosim.world import World
 
 AIRFRAME_STEPS_PER_TICK = 12  # 12 / 120 Hz = one 10 Hz MAVLink tick
@@ -96,10 +97,13 @@ def error_vs_time(history, mac: str, true_en, area_m, t_end_s: float, step_s: fl
     return out
 
 
-def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots: bool = True) -> dict:
+def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots: bool = True,
+                signing_key: bytes | None = None) -> dict:
     """Fly one closed-loop mission; write the run folder; return summary.json's content.
 
-    full_logs=False (a batch's runs): no flight.tlog, and the CSV logs are buffered."""
+    full_logs=False (a batch's runs): no flight.tlog, and the CSV logs are buffered.
+    signing_key: sign the link both ways (cosim.signing; the vehicle then takes commands only
+    from the onboard computer); None (default): unsigned, the run byte for byte as before."""
     wall0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -108,6 +112,11 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
     vehicle_end, onboard_end = memory_pipe(clock=lambda: vehicle.t_s)
     world.mav.attach(vehicle_end)
     link = Link(onboard_end)
+    if signing_key is not None:
+        # Both timestamps from the simulation's clock on SYSTEM_TIME's epoch: deterministic.
+        world.mav.require_signing(signing_key)
+        world.mav.accept_commands_from([(ONBOARD_SYSID, ONBOARD_COMPID)])
+        link.require_signing(signing_key, unix_clock=lambda: LOG_EPOCH_S + vehicle.t_s)
     tlog = None
     if full_logs:
         tlog = TlogWriter(out_dir / "flight.tlog")
@@ -131,6 +140,9 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
             tlog.close()
     wall_s = time.perf_counter() - wall0
     summary = summarise(scenario, world, mission, link, wall_s)
+    if signing_key is not None:  # only then: an unsigned run's summary stays as it was
+        summary["signing"] = {"vehicle_refused": world.mav.refused, "onboard_refused": link.refused,
+                              "onboard_other_sources": link.other_sources}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     _write_snapshots(out_dir, mission)
     if plots:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 from cosim.errors import UserError
@@ -27,6 +28,18 @@ def _load(args):
     return scenario
 
 
+def _signing_arg(p, who: str) -> None:
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help=f"MAVLink 2 signing: {who}; FILE holds the passphrase, the key is its SHA-256 as "
+                        "MAVProxy's `signing setup` makes it (docs/security.md). Default: unsigned")
+
+
+def _signing_key(args) -> bytes | None:
+    from cosim.signing import read_key_file
+
+    return None if args.signing_key is None else read_key_file(args.signing_key)
+
+
 def _out_dir(args, scenario, default_root: str = "runs") -> Path:
     if args.out:
         return Path(args.out)
@@ -38,14 +51,16 @@ def run_arguments(p) -> None:
     _scenario_args(p)
     p.add_argument("--out", help="run folder (default runs/NAME-seedN)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    _signing_arg(p, "the in-memory link is signed both ways")
 
 
 def run_main(args) -> int:
     from cosim.cosim import run_mission
 
     scenario = _load(args)
+    key = _signing_key(args)
     out = _out_dir(args, scenario)
-    summary = run_mission(scenario, out, plots=not args.no_plots)
+    summary = run_mission(scenario, out, plots=not args.no_plots, signing_key=key)
     dev = summary["devices"][0]
     err = "no estimate" if dev["error_m"] is None else f"error {dev['error_m']:.1f} m"
     print(f"{scenario.name} seed {scenario.seed}: {summary['terminated']} after {summary['search_time_s'] / 60:.1f} min, "
@@ -102,6 +117,24 @@ def vehicle_arguments(p) -> None:
                    help="MAVLink URL to serve on (udpin:, udpout:, tcpin:, tcp:, serial)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    _signing_arg(p, "refuse unsigned, wrongly signed and replayed packets, sign all we send")
+    p.add_argument("--accept-from", action="append", default=[], metavar="SYSID[:COMPID]",
+                   help="only this system (component) may command (repeatable; ArduPilot's SYSID_ENFORCE); "
+                        "others are ignored and counted. Default: anyone")
+
+
+def _sources(items: list[str]) -> list[tuple[int, int | None]]:
+    out = []
+    for item in items:
+        sysid, _, comp = item.partition(":")
+        try:
+            pair = (int(sysid), int(comp) if comp else None)
+        except ValueError:
+            raise UserError(f"--accept-from {item!r}: expected SYSID or SYSID:COMPID, e.g. 255:190") from None
+        if not 0 <= pair[0] <= 255 or not (pair[1] is None or 0 <= pair[1] <= 255):
+            raise UserError(f"--accept-from {item!r}: ids are 0..255")
+        out.append(pair)
+    return out
 
 
 def vehicle_main(args) -> int:
@@ -113,10 +146,21 @@ def vehicle_main(args) -> int:
     parse_url(args.listen)  # a bad URL is an error before anything is started
     if not args.speedup > 0:
         raise UserError(f"--speedup {args.speedup}: must be > 0")
+    key = _signing_key(args)
+    sources = _sources(args.accept_from)
     world = World(scenario)
-    print(f"cosim vehicle: {scenario.name} as an ArduPlane on {args.listen} at {args.speedup:g}x real time "
+    if key is not None:
+        world.mav.require_signing(key, unix_clock=time.time)  # a real link: real timestamps, as MAVProxy's
+    if sources:
+        world.mav.accept_commands_from(sources)
+    lock = (" (signed)" if key is not None else "") + (f", commands from {args.accept_from} only" if sources else "")
+    print(f"cosim vehicle: {scenario.name} as an ArduPlane on {args.listen}{lock} at {args.speedup:g}x real time "
           f"(Ctrl-C to stop)", file=sys.stderr)
-    run_realtime(world.mav, open_url(args.listen), speedup=args.speedup, duration_s=args.duration)
+    try:
+        run_realtime(world.mav, open_url(args.listen), speedup=args.speedup, duration_s=args.duration)
+    finally:
+        if key is not None or sources:
+            print(f"cosim vehicle: refused at the door: {json.dumps(world.mav.refused)}", file=sys.stderr)
     return 0
 
 
@@ -131,6 +175,7 @@ def search_arguments(p) -> None:
                    help="seconds to keep trying to open the link (a TCP port nobody listens on yet: start the "
                         "SITL) and then to wait for the vehicle's HEARTBEAT (default 60)")
     p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    _signing_arg(p, "sign every command, ignore telemetry not signed with the key")
 
 
 def search_main(args) -> int:
@@ -144,7 +189,8 @@ def search_main(args) -> int:
         path = rest
     scenario = load_scenario(path, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
-    summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall)
+    summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
+                         signing_key=_signing_key(args))
     if summary["terminated"] == "home_far":  # the vehicle and the scenario are not at one place: the user's to fix
         raise UserError(f"{summary['failures'][-1]} ({out / 'summary.json'} written)")
     print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))

@@ -142,12 +142,14 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
 
 
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
-               max_wall_s: float | None = None, report: Callable[[str], None] | None = None) -> dict:
+               max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
+               signing_key: bytes | None = None) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
     then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
-    progress and failures as they happen (default: printed to stderr).
+    progress and failures as they happen (default: printed to stderr). signing_key: sign the
+    link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
@@ -155,6 +157,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     say(f"connecting to {connect}")
     transport = open_url(connect, connect_timeout_s=connect_timeout_s, report=say)
     link = Link(transport)
+    if signing_key is not None:
+        link.require_signing(signing_key)
     tlog = TlogWriter(out_dir / "flight.tlog")
     link.add_hook(tlog.record)
     logs = MissionLogs(out_dir)
@@ -190,6 +194,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         "telemetry_impossible": dict(sorted(link.impossible.items())),  # battery values read as unknown
         "failures": mission.failures,
     }
+    if signing_key is not None:
+        summary["signing"] = {"refused": link.refused, "other_sources": link.other_sources}
     if truth is not None:
         summary["error_vs_time"] = evt  # [mission time s, error m] of the first device
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")

@@ -103,6 +103,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.onboard.mavlink import telemetry as tm
+from cosim.signing import enable_signing
 from cosim.onboard.mavlink.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
 
 ONBOARD_SYSID = 1
@@ -220,6 +221,23 @@ class Link:
         self._commands: dict[int, deque[PendingCommand]] = {}
         self._upload = MissionUpload(self.send)
         self._params: dict[str, deque[PendingParam]] = {}
+        self._signing = None
+        self.other_sources = 0   # messages from other systems/components than the vehicle, ignored
+
+    def require_signing(self, key: bytes, unix_clock: Callable[[], float] = time.time, link_id: int = 0) -> None:
+        """MAVLink 2 signing (cosim.signing): sign every command; ignore telemetry that is not
+        signed with `key` (unsigned, wrongly signed or replayed), even when it claims to be the
+        vehicle - the vehicle is identified from signed HEARTBEATs only.
+
+        unix_clock: UNIX seconds for the timestamps: the wall clock on a real link (default),
+        a fixed epoch + simulated time in a lock-stepped co-simulation.
+        """
+        self._signing = enable_signing(self._mav, key, unix_clock=unix_clock, link_id=link_id)
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Packets refused by signing ('unsigned', 'bad_signature', 'replayed'; empty when off)."""
+        return dict(self._signing.refused) if self._signing is not None else {}
 
     # ----------------------------------------------------------------- plumbing
     def add_hook(self, fn: Callable[[str, bytes, float], None]) -> None:
@@ -273,6 +291,8 @@ class Link:
         """
         now_s = self.clock()
         events: list[tm.TelemetryEvent] = []
+        if self._signing is not None:
+            self._signing.advance()
         data = self.transport.read()
         if data:
             for msg in self._mav.parse_buffer(data) or ():
@@ -355,6 +375,7 @@ class Link:
                     self._early_homes[src[0]] = _home_of(msg)
                 return
         if src != (self.vehicle.sysid, self.vehicle.compid):
+            self.other_sources += 1
             return  # another GCS or component on the network: not our vehicle
         event = tm.decode(msg, self.vehicle_time_s, self._boot_offset_s)
         if kind == "HEARTBEAT":

@@ -55,6 +55,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
+from cosim.signing import RADIO_STATUS_ID, enable_signing
 from cosim.sim.flight.gps import EkfPositionModel, GpsModel
 from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7, latlon_ok
 from cosim.sim.mavlink.param_protocol import ParamProtocol
@@ -153,10 +154,44 @@ class MavlinkVehicle:
         self._state = None
         self._t_s = vehicle.t_s
         self._send_home = True
+        self._signing = None            # a cosim.signing.SignatureCheck once require_signing() is called
+        self._command_sources = None    # None: anyone may command (ArduPilot's SYSID_ENFORCE = 0)
+        self.unexpected_source = 0      # messages ignored because of who sent them
 
     # ---------------------------------------------------------------- plumbing
     def attach(self, transport) -> None:
         self.transport = transport
+
+    def require_signing(self, key: bytes, unix_clock: Callable[[], float] | None = None, link_id: int = 0) -> None:
+        """MAVLink 2 signing (cosim.signing): sign what we send; refuse unsigned, wrongly signed
+        and replayed packets, as ArduPilot does once SETUP_SIGNING gave it a key.
+
+        unix_clock: UNIX seconds for the timestamps; default LOG_EPOCH_S + simulated time (a
+        lock-stepped run stays deterministic). `cosim vehicle` passes the wall clock.
+        """
+        clock = unix_clock if unix_clock is not None else (lambda: LOG_EPOCH_S + self._t_s)
+        self._signing = enable_signing(self._mav, key, unix_clock=clock, link_id=link_id)
+
+    def accept_commands_from(self, sources) -> None:
+        """Only these senders may command: (sysid, compid) pairs, compid None = any component of
+        that system (ArduPilot's SYSID_ENFORCE with SYSID_MYGCS). Their HEARTBEATs and RADIO_STATUS
+        still count; everything else from anyone else is ignored and counted (`refused`)."""
+        self._command_sources = frozenset((int(sysid), None if comp is None else int(comp)) for sysid, comp in sources)
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Packets refused at the door: by signing ('unsigned', 'bad_signature', 'replayed', when
+        signing is on) and 'unexpected_source'."""
+        out = dict(self._signing.refused) if self._signing is not None else {}
+        out["unexpected_source"] = self.unexpected_source
+        return out
+
+    def _trusted(self, msg) -> bool:
+        allowed = self._command_sources
+        if allowed is None or msg.get_msgId() in (mavlink2.MAVLINK_MSG_ID_HEARTBEAT, RADIO_STATUS_ID):
+            return True
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        return (sysid, compid) in allowed or (sysid, None) in allowed
 
     def add_hook(self, fn: Callable[[str, bytes, float], None]) -> None:
         """fn('in'|'out', raw packet, vehicle time s) for every message (e.g. a vehicle-side tlog)."""
@@ -185,6 +220,8 @@ class MavlinkVehicle:
         """Handle what arrived, then send every message due at the vehicle's current time."""
         t_s = self._t_s = self.vehicle.t_s
         self._state = None
+        if self._signing is not None:
+            self._signing.advance()
         if self.transport is not None:
             data = self.transport.read()
             if data:
@@ -351,6 +388,9 @@ class MavlinkVehicle:
         target = (getattr(msg, "target_system", SYSID), getattr(msg, "target_component", COMPID))
         if target[0] not in (0, SYSID) or target[1] not in (0, COMPID):
             return  # addressed to someone else
+        if not self._trusted(msg):
+            self.unexpected_source += 1
+            return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "COMMAND_LONG":
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
