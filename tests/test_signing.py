@@ -270,3 +270,31 @@ def _read_acks(sock):
             out += [m for m in mav.parse_buffer(sock.recv(4096)) or [] if m.get_type() == "COMMAND_ACK"]
     except BlockingIOError:
         return out
+
+
+# ------------------------------------------------------------------ the co-simulation, signed
+def test_a_signed_cosimulation_flies_the_same_mission_as_an_unsigned_one(tmp_path):
+    """`cosim run --signing-key`: every packet signed and checked both ways, nothing refused, and the
+    mission (track, frames, estimates, decisions) identical to the unsigned run of the same seed."""
+    import json
+
+    from cosim.cosim import run_mission
+    from cosim.scenario import load_scenario
+    from tests.test_run_digest import SCENARIO
+
+    path = tmp_path / "digest.yaml"
+    path.write_text(SCENARIO)
+    scenario = load_scenario(path, ["budget.search_s=120"])
+    plain = run_mission(scenario, tmp_path / "plain", plots=False)
+    signed = run_mission(scenario, tmp_path / "signed", plots=False, signing_key=KEY)
+    assert signed.pop("signing") == {
+        "vehicle_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0, "unexpected_source": 0},
+        "onboard_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0}, "onboard_other_sources": 0}
+    for s in (plain, signed):
+        s.pop("wall_time_s"), s.pop("realtime_factor")
+    assert signed == plain
+    for name in ("track.csv", "packets.csv", "estimates.csv"):
+        assert (tmp_path / "signed" / name).read_bytes() == (tmp_path / "plain" / name).read_bytes(), name
+    tlog = (tmp_path / "signed" / "flight.tlog").read_bytes()
+    assert tlog != (tmp_path / "plain" / "flight.tlog").read_bytes()   # signed bytes on the wire
+    assert json.loads((tmp_path / "signed" / "summary.json").read_text())["signing"]["onboard_refused"]["unsigned"] == 0
