@@ -88,6 +88,8 @@ API (all commands return at once with a Pending* object):
            home, last_position, vehicle_time_s, vehicle_clock_known, vehicle_clock_now(),
            seconds_since_heartbeat(), restarts, sent, received, impossible ({MAVLink field: {reason: count}} of telemetry values
            read as None because our aircraft cannot have them, see telemetry.py)
+    require_signing(key, unix_clock=time.time): MAVLink 2 signing (cosim.signing); `refused` counts
+           what it refused, `other_sources` the messages from others than the vehicle
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
 

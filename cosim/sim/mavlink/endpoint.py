@@ -39,6 +39,11 @@ Answers:
 - FILE_TRANSFER_PROTOCOL: answered "file not found" at once (we hold no files),
   so MAVProxy / QGC fall back to the parameter protocol without a timeout.
 
+The door (docs/security.md): `require_signing(key)` signs what we send and refuses unsigned,
+wrongly signed and replayed packets; `accept_commands_from([(sysid, compid), ...])` ignores
+everything but HEARTBEAT / RADIO_STATUS from anyone else; `refused` counts both. Input from
+outside is refused, never a traceback: a NaN / inf / out-of-range command parameter is DENIED.
+
 Altitudes: the terrain is flat at the origin's height and home is on the
 ground, so relative altitude = ENU up; AMSL = origin.alt_m + up (we take the
 geoid as the ellipsoid).
