@@ -221,3 +221,32 @@ def test_px4_bridge_denies_a_message_interval_that_is_no_number(param1, param2):
         bridge._handle(msg, 0)
     acks = [m for m in peer.parse_buffer(b"".join(sent)) or [] if m.get_type() == "COMMAND_ACK"]
     assert [a.result for a in acks] == [mavlink2.MAV_RESULT_DENIED]
+
+
+def test_a_udp_server_link_keeps_only_the_latest_few_peers():
+    """pymavlink's udpin remembers and streams to every address that wrote to it: a datagram from
+    each of 40 ports must not make 40 copies of every packet, nor keep growing."""
+    import socket as so
+
+    from cosim.onboard.mavlink.transport import UrlTransport, open_url
+
+    with so.socket(so.AF_INET, so.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = open_url(f"udpin:127.0.0.1:{port}")
+    senders = [so.socket(so.AF_INET, so.SOCK_DGRAM) for _ in range(40)]
+    try:
+        for s in senders:
+            s.sendto(b"\xfd\x00", ("127.0.0.1", port))
+        import time as _t
+
+        deadline = _t.monotonic() + 5.0
+        while server.peers_dropped < 40 - UrlTransport.MAX_UDP_PEERS and _t.monotonic() < deadline:
+            server.read()
+            _t.sleep(0.01)
+        assert len(server._conn.clients) == UrlTransport.MAX_UDP_PEERS
+        assert server.peers_dropped == 40 - UrlTransport.MAX_UDP_PEERS
+    finally:
+        for s in senders:
+            s.close()
+        server.close()

@@ -112,10 +112,16 @@ class UrlTransport:
     """
 
     _MAX_READS_PER_CALL = 256  # UDP gives one datagram per recv; bound the loop
+    # A `udpin:` link (pymavlink's mavudp server) sends every packet to each address that ever
+    # wrote to it, and remembers them all: one datagram from each of 10 000 source ports would
+    # make it send everything 10 000 times, its memory growing with them. Keep the most
+    # recently heard few (a ground station, a companion, MAVProxy); `peers_dropped` counts the rest.
+    MAX_UDP_PEERS = 8
 
     def __init__(self, url: str, connection):
         self.description = url
         self._conn = connection
+        self.peers_dropped = 0
 
     def write(self, data: bytes) -> None:
         try:
@@ -133,7 +139,19 @@ class UrlTransport:
             if not data:
                 break
             chunks.append(data if isinstance(data, bytes) else bytes(data, "latin-1"))
+        self._bound_udp_peers()
         return b"".join(chunks)
+
+    def _bound_udp_peers(self) -> None:
+        peers = getattr(self._conn, "clients", None)
+        if peers is None or len(peers) <= self.MAX_UDP_PEERS:
+            return
+        alive = getattr(self._conn, "clients_last_alive", {})
+        keep = sorted(peers, key=lambda a: alive.get(a, 0.0), reverse=True)[:self.MAX_UDP_PEERS]
+        for address in peers - set(keep):
+            alive.pop(address, None)
+            self.peers_dropped += 1
+        self._conn.clients = set(keep)
 
     def close(self) -> None:
         try:
