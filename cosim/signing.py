@@ -80,7 +80,9 @@ def timestamp_10us(unix_s: float) -> int:
 class SignatureCheck:
     """The signing state of one pymavlink MAVLink object; made by `enable_signing`.
 
-    refused: packets refused, by reason ('unsigned', 'bad_signature', 'replayed').
+    refused: packets refused, by reason ('unsigned', 'bad_signature', 'replayed', and
+    'unknown_message': pymavlink hands on a message id it has no definition for *before* it
+    checks the signature, so the endpoints drop those themselves - see `unverifiable`).
     """
 
     mav: object
@@ -88,8 +90,15 @@ class SignatureCheck:
     unix_clock: Callable[[], float]
 
     def __post_init__(self):
-        self.refused = {"unsigned": 0, "bad_signature": 0, "replayed": 0}
+        self.refused = {"unsigned": 0, "bad_signature": 0, "replayed": 0, "unknown_message": 0}
         self._failed = False   # the packet being decoded failed its signature (see allow_unsigned)
+
+    def unverifiable(self, msg) -> bool:
+        """True (and counted) for a message pymavlink could not check: an unknown id."""
+        if msg.get_type().startswith("UNKNOWN_"):
+            self.refused["unknown_message"] += 1
+            return True
+        return False
 
     def advance(self) -> None:
         """Move our timestamp on with the clock (it never goes back)."""

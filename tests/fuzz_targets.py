@@ -58,15 +58,17 @@ def wire_fields(msgid: int) -> list[tuple[str, int]]:
     return out
 
 
-def mavlink_packet(msgid: int, values: list, src: tuple[int, int] = (255, 190), seq: int = 0) -> bytes:
-    """A valid unsigned MAVLink 2 packet: payload packed from `values` (one per struct item, in
-    wire order; an 's' item takes bytes), the CRC right, so the parser hands it on."""
+def mavlink_packet(msgid: int, values: list, src: tuple[int, int] = (255, 190), seq: int = 0,
+                   signature: bytes | None = None) -> bytes:
+    """A valid MAVLink 2 packet: payload packed from `values` (one per struct item, in wire
+    order; an 's' item takes bytes), the CRC right, so the parser hands it on. `signature`
+    (13 bytes: link id, timestamp, signature - a forger's guess) marks it signed."""
     msgtype = mavlink2.mavlink_map[msgid]
     payload = msgtype.unpacker.pack(*values)
-    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, seq & 255, src[0], src[1],
-                         msgid & 0xFFFF, msgid >> 16)
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0 if signature is None else 1, 0, seq & 255, src[0],
+                         src[1], msgid & 0xFFFF, msgid >> 16)
     crc = mavlink2.x25crc(header[1:] + payload + bytes([msgtype.crc_extra]))
-    return header + payload + struct.pack("<H", crc.crc)
+    return header + payload + struct.pack("<H", crc.crc) + (signature or b"")
 
 
 def values_from(fields: list[tuple[str, int]], draw_float, draw_int, draw_bytes) -> list:
@@ -118,6 +120,22 @@ def _make_vehicle():
     vehicle = Vehicle(GeoOrigin(46.5, 6.6, 400.0), (200.0, 200.0, 80.0, 0.0), seed=3)
     mine, theirs = memory_pipe(lambda: vehicle.t_s)
     return SimpleNamespace(vehicle=vehicle, end=mine, mv=MavlinkVehicle(vehicle, theirs, np.random.default_rng(3)))
+
+
+def _make_signed_vehicle():
+    from cosim.signing import passphrase_to_key
+
+    st = _make_vehicle()
+    st.mv.require_signing(passphrase_to_key("fuzz-key"))
+    st.mode0 = int(st.mv.autopilot.mode)
+    return st
+
+
+def _feed_signed_vehicle(st, data: bytes) -> None:
+    _feed_vehicle(st, data)
+    if int(st.mv.autopilot.mode) != st.mode0 or st.mv.received:   # nobody without the key gets in
+        raise AssertionError(f"a packet without the key got through: mode {st.mv.autopilot.mode}, "
+                             f"{st.mv.received} accepted")
 
 
 def _feed_vehicle(st, data: bytes) -> None:
@@ -221,6 +239,7 @@ def _feed_csv(path: Path, data: bytes) -> None:
 
 TARGETS = {t.name: t for t in (
     Target("vehicle_endpoint", _make_vehicle, _feed_vehicle, messages=VEHICLE_MESSAGES),
+    Target("vehicle_signed", _make_signed_vehicle, _feed_signed_vehicle, messages=VEHICLE_MESSAGES),
     Target("onboard_link", _make_link, _feed_link, messages=ONBOARD_MESSAGES),
     Target("ardupilot_json", _make_json, _feed_json),
     Target("px4_hil", _make_px4, _feed_px4, messages=PX4_MESSAGES),

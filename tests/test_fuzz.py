@@ -54,7 +54,8 @@ def mavlink_datagram(draw, messages):
         values = fz.values_from(fz.wire_fields(msgid), lambda: draw(special_float(32)), ints,
                                 lambda n: draw(st.binary(min_size=n, max_size=n)))
         src = draw(st.sampled_from([(1, 1), (255, 190), (1, 191)]))
-        out += fz.mavlink_packet(msgid, values, src, seq=draw(st.integers(0, 255)))
+        signature = draw(st.one_of(st.none(), st.binary(min_size=13, max_size=13)))
+        out += fz.mavlink_packet(msgid, values, src, seq=draw(st.integers(0, 255)), signature=signature)
     if draw(st.booleans()) and draw(st.booleans()):
         out = out[:draw(st.integers(0, len(out)))]
     return out
@@ -75,6 +76,13 @@ def test_vehicle_endpoint_survives_any_command_packet(data):
 @given(st.binary(max_size=600))
 def test_vehicle_endpoint_survives_random_datagrams(data):
     attack("vehicle_endpoint", data)
+
+
+@FAST
+@given(mavlink_datagram(fz.VEHICLE_MESSAGES))
+def test_signed_vehicle_lets_no_packet_in_without_the_key(data):
+    """Unsigned or with a forger's 13 signature bytes: not one packet reaches the handlers."""
+    attack("vehicle_signed", data)
 
 
 @FAST

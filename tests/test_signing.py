@@ -111,7 +111,8 @@ def test_unsigned_wrongly_signed_and_replayed_commands_are_refused_and_counted()
     d.acks()
     d.end.write(captured)                                  # ... and its replay is refused
     assert d.acks() == [] and int(d.mv.autopilot.mode) == GUIDED
-    assert d.mv.refused == {"unsigned": 1, "bad_signature": 1, "replayed": 1, "unexpected_source": 0}
+    assert d.mv.refused == {"unsigned": 1, "bad_signature": 1, "replayed": 1, "unknown_message": 0,
+                            "unexpected_source": 0}
 
 
 def test_a_capture_older_than_a_minute_is_refused_even_on_a_new_stream():
@@ -288,8 +289,10 @@ def test_a_signed_cosimulation_flies_the_same_mission_as_an_unsigned_one(tmp_pat
     plain = run_mission(scenario, tmp_path / "plain", plots=False)
     signed = run_mission(scenario, tmp_path / "signed", plots=False, signing_key=KEY)
     assert signed.pop("signing") == {
-        "vehicle_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0, "unexpected_source": 0},
-        "onboard_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0}, "onboard_other_sources": 0}
+        "vehicle_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0, "unknown_message": 0,
+                            "unexpected_source": 0},
+        "onboard_refused": {"unsigned": 0, "bad_signature": 0, "replayed": 0, "unknown_message": 0},
+        "onboard_other_sources": 0}
     for s in (plain, signed):
         s.pop("wall_time_s"), s.pop("realtime_factor")
     assert signed == plain

@@ -66,7 +66,8 @@ def mavlink_input(rng, messages) -> bytes:
         values = fz.values_from(fz.wire_fields(msgid), lambda: _float(rng), lambda lo, hi: _int(rng, lo, hi),
                                 lambda n: rng.bytes(n))
         src = (1, 1) if rng.random() < 0.5 else (int(rng.integers(256)), int(rng.integers(256)))
-        pkt = fz.mavlink_packet(msgid, values, src, seq=int(rng.integers(256)))
+        signature = rng.bytes(13) if rng.random() < 0.3 else None   # a forger's guess at a signature
+        pkt = fz.mavlink_packet(msgid, values, src, seq=int(rng.integers(256)), signature=signature)
         r = rng.random()
         if r < 0.05:
             pkt = pkt[:int(rng.integers(len(pkt)))]

@@ -298,7 +298,7 @@ class Link:
         data = self.transport.read()
         if data:
             for msg in self._mav.parse_buffer(data) or ():
-                if msg.get_type() == "BAD_DATA":
+                if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
                     continue
                 self._handle(msg, now_s, events)
         if self._text_held is not None and now_s - self._text_held[2] > STATUSTEXT_HOLD_S:

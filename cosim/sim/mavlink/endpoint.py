@@ -231,8 +231,9 @@ class MavlinkVehicle:
             data = self.transport.read()
             if data:
                 for msg in self._mav.parse_buffer(data) or ():
-                    if msg.get_type() != "BAD_DATA":
-                        self._handle(msg, t_s)
+                    if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
+                        continue
+                    self._handle(msg, t_s)
         if self.gps.due(t_s):
             s = self._st()
             self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
