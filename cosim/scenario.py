@@ -149,9 +149,12 @@ class Scenario:
 
 def _pair(sec: Section, key: str, default=None) -> tuple[float, float] | None:
     value = sec.raw(key, default)
-    if value is None:
-        return None
     path = sec.path + (key,)
+    if value is None:
+        if default is None:
+            return None
+        # `start_en: ~` written out: not "absent" where the key has a default (found by tools/bench_fuzz.py)
+        raise sec.doc.error(path, "must be [east_m, north_m], got null")
     if isinstance(value, dict):
         sub = sec.sub(key)
         pair = (sub.number("east_m"), sub.number("north_m"))

@@ -12,6 +12,7 @@ deterministic; `tools/bench_fuzz.py` runs 100 000 per target. Plus the crash tha
 from __future__ import annotations
 
 import math
+import re
 import tracemalloc
 
 import numpy as np
@@ -258,3 +259,18 @@ def test_a_udp_server_link_keeps_only_the_latest_few_peers():
         for s in senders:
             s.close()
         server.close()
+
+
+@pytest.mark.parametrize("key", ["start_en", "home_en"])
+def test_a_null_position_in_the_scenario_is_a_user_error_not_a_type_error(tmp_path, key):
+    """`flight.start_en: ~` reached `e, n = None` (TypeError) - found by tools/bench_fuzz.py."""
+    from cosim.errors import UserError
+    from cosim.scenario import load_scenario
+
+    path = tmp_path / "s.yaml"
+    text = (fz.REPO / "scenarios" / "paper-single.yaml").read_text()
+    text = re.sub(r"(?m)^  start_en:.*$", "  start_en: [0, 1000]", text)
+    path.write_text(re.sub(rf"(?m)^  {key}:.*$", "", text).replace("  start_heading_deg: 90",
+                                                                   f"  start_heading_deg: 90\n  {key}: ~", 1))
+    with pytest.raises(UserError, match=rf"flight.{key} \(s.yaml, line \d+\): must be \[east_m, north_m\], got null"):
+        load_scenario(path)
