@@ -147,13 +147,11 @@ class Scenario:
         return replace(self, seed=int(seed))
 
 
-def _pair(sec: Section, key: str, default=None) -> tuple[float, float] | None:
+def _pair(sec: Section, key: str, default=None) -> tuple[float, float]:
     value = sec.raw(key, default)
     path = sec.path + (key,)
     if value is None:
-        if default is None:
-            return None
-        # `start_en: ~` written out: not "absent" where the key has a default (found by tools/bench_fuzz.py)
+        # `start_en: ~` or `position: ~` written out (found by tools/bench_fuzz.py): not a position
         raise sec.doc.error(path, "must be [east_m, north_m], got null")
     if isinstance(value, dict):
         sub = sec.sub(key)

@@ -261,14 +261,20 @@ def test_a_udp_server_link_keeps_only_the_latest_few_peers():
         server.close()
 
 
-@pytest.mark.parametrize("key", ["start_en", "home_en"])
+@pytest.mark.parametrize("key", ["start_en", "home_en", "position"])
 def test_a_null_position_in_the_scenario_is_a_user_error_not_a_type_error(tmp_path, key):
-    """`flight.start_en: ~` reached `e, n = None` (TypeError) - found by tools/bench_fuzz.py."""
+    """`flight.start_en: ~`, `devices[0].position: ~` reached `e, n = None` (TypeError) - found by
+    tools/bench_fuzz.py."""
     from cosim.errors import UserError
     from cosim.scenario import load_scenario
 
     path = tmp_path / "s.yaml"
     text = (fz.REPO / "scenarios" / "paper-single.yaml").read_text()
+    if key == "position":
+        path.write_text(text.replace("    position: random", "    position: ~", 1))
+        with pytest.raises(UserError, match=r"devices\[0\].position \(s.yaml, line \d+\): must be \[east_m"):
+            load_scenario(path)
+        return
     text = re.sub(r"(?m)^  start_en:.*$", "  start_en: [0, 1000]", text)
     path.write_text(re.sub(rf"(?m)^  {key}:.*$", "", text).replace("  start_heading_deg: 90",
                                                                    f"  start_heading_deg: 90\n  {key}: ~", 1))
