@@ -147,11 +147,12 @@ class Scenario:
         return replace(self, seed=int(seed))
 
 
-def _pair(sec: Section, key: str, default=None) -> tuple[float, float] | None:
+def _pair(sec: Section, key: str, default=None) -> tuple[float, float]:
     value = sec.raw(key, default)
-    if value is None:
-        return None
     path = sec.path + (key,)
+    if value is None:
+        # `start_en: ~` or `position: ~` written out (found by tools/bench_fuzz.py): not a position
+        raise sec.doc.error(path, "must be [east_m, north_m], got null")
     if isinstance(value, dict):
         sub = sec.sub(key)
         pair = (sub.number("east_m"), sub.number("north_m"))

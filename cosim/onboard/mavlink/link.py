@@ -88,6 +88,8 @@ API (all commands return at once with a Pending* object):
            home, last_position, vehicle_time_s, vehicle_clock_known, vehicle_clock_now(),
            seconds_since_heartbeat(), restarts, sent, received, impossible ({MAVLink field: {reason: count}} of telemetry values
            read as None because our aircraft cannot have them, see telemetry.py)
+    require_signing(key, unix_clock=time.time): MAVLink 2 signing (cosim.signing); `refused` counts
+           what it refused, `other_sources` the messages from others than the vehicle
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
 """
 
@@ -103,6 +105,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
 from cosim.onboard.mavlink import telemetry as tm
+from cosim.signing import enable_signing
 from cosim.onboard.mavlink.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
 
 ONBOARD_SYSID = 1
@@ -220,6 +223,23 @@ class Link:
         self._commands: dict[int, deque[PendingCommand]] = {}
         self._upload = MissionUpload(self.send)
         self._params: dict[str, deque[PendingParam]] = {}
+        self._signing = None
+        self.other_sources = 0   # messages from other systems/components than the vehicle, ignored
+
+    def require_signing(self, key: bytes, unix_clock: Callable[[], float] = time.time, link_id: int = 0) -> None:
+        """MAVLink 2 signing (cosim.signing): sign every command; ignore telemetry that is not
+        signed with `key` (unsigned, wrongly signed or replayed), even when it claims to be the
+        vehicle - the vehicle is identified from signed HEARTBEATs only.
+
+        unix_clock: UNIX seconds for the timestamps: the wall clock on a real link (default),
+        a fixed epoch + simulated time in a lock-stepped co-simulation.
+        """
+        self._signing = enable_signing(self._mav, key, unix_clock=unix_clock, link_id=link_id)
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Packets refused by signing ('unsigned', 'bad_signature', 'replayed'; empty when off)."""
+        return dict(self._signing.refused) if self._signing is not None else {}
 
     # ----------------------------------------------------------------- plumbing
     def add_hook(self, fn: Callable[[str, bytes, float], None]) -> None:
@@ -273,10 +293,12 @@ class Link:
         """
         now_s = self.clock()
         events: list[tm.TelemetryEvent] = []
+        if self._signing is not None:
+            self._signing.advance()
         data = self.transport.read()
         if data:
             for msg in self._mav.parse_buffer(data) or ():
-                if msg.get_type() == "BAD_DATA":
+                if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
                     continue
                 self._handle(msg, now_s, events)
         if self._text_held is not None and now_s - self._text_held[2] > STATUSTEXT_HOLD_S:
@@ -355,6 +377,7 @@ class Link:
                     self._early_homes[src[0]] = _home_of(msg)
                 return
         if src != (self.vehicle.sysid, self.vehicle.compid):
+            self.other_sources += 1
             return  # another GCS or component on the network: not our vehicle
         event = tm.decode(msg, self.vehicle_time_s, self._boot_offset_s)
         if kind == "HEARTBEAT":

@@ -45,6 +45,10 @@ class MemoryEnd:
     """One end of an in-memory byte pipe (see `memory_pipe`)."""
 
     description = "memory"
+    # What may wait unread at an end. A lock-stepped peer reads every tick (a few hundred bytes);
+    # a writer that floods a reader that stopped reading loses its writes past this, counted
+    # in `writes_dropped_full`, as a radio's full buffer drops packets - memory stays bounded.
+    MAX_INBOX_BYTES = 1 << 20
 
     def __init__(self, clock: Callable[[], float] | None, loss_prob: float = 0.0, rng=None):
         self._inbox = bytearray()
@@ -53,6 +57,7 @@ class MemoryEnd:
         self.closed = False
         self.bytes_written = 0
         self.writes_dropped = 0
+        self.writes_dropped_full = 0
         self._loss_prob = loss_prob
         self._rng = rng
 
@@ -61,6 +66,9 @@ class MemoryEnd:
             return  # a closed pipe swallows bytes, like a dead radio link
         if self._loss_prob > 0.0 and self._rng.random() < self._loss_prob:
             self.writes_dropped += 1  # one write = one MAVLink packet: lost whole, as on a radio link
+            return
+        if len(self.peer._inbox) + len(data) > self.MAX_INBOX_BYTES:
+            self.writes_dropped_full += 1
             return
         self.peer._inbox += data
         self.bytes_written += len(data)
@@ -104,10 +112,16 @@ class UrlTransport:
     """
 
     _MAX_READS_PER_CALL = 256  # UDP gives one datagram per recv; bound the loop
+    # A `udpin:` link (pymavlink's mavudp server) sends every packet to each address that ever
+    # wrote to it, and remembers them all: one datagram from each of 10 000 source ports would
+    # make it send everything 10 000 times, its memory growing with them. Keep the most
+    # recently heard few (a ground station, a companion, MAVProxy); `peers_dropped` counts the rest.
+    MAX_UDP_PEERS = 8
 
     def __init__(self, url: str, connection):
         self.description = url
         self._conn = connection
+        self.peers_dropped = 0
 
     def write(self, data: bytes) -> None:
         try:
@@ -125,7 +139,19 @@ class UrlTransport:
             if not data:
                 break
             chunks.append(data if isinstance(data, bytes) else bytes(data, "latin-1"))
+        self._bound_udp_peers()
         return b"".join(chunks)
+
+    def _bound_udp_peers(self) -> None:
+        peers = getattr(self._conn, "clients", None)
+        if peers is None or len(peers) <= self.MAX_UDP_PEERS:
+            return
+        alive = getattr(self._conn, "clients_last_alive", {})
+        keep = sorted(peers, key=lambda a: alive.get(a, 0.0), reverse=True)[:self.MAX_UDP_PEERS]
+        for address in peers - set(keep):
+            alive.pop(address, None)
+            self.peers_dropped += 1
+        self._conn.clients = set(keep)
 
     def close(self) -> None:
         try:

@@ -39,6 +39,11 @@ Answers:
 - FILE_TRANSFER_PROTOCOL: answered "file not found" at once (we hold no files),
   so MAVProxy / QGC fall back to the parameter protocol without a timeout.
 
+The door (docs/security.md): `require_signing(key)` signs what we send and refuses unsigned,
+wrongly signed and replayed packets; `accept_commands_from([(sysid, compid), ...])` ignores
+everything but HEARTBEAT / RADIO_STATUS from anyone else; `refused` counts both. Input from
+outside is refused, never a traceback: a NaN / inf / out-of-range command parameter is DENIED.
+
 Altitudes: the terrain is flat at the origin's height and home is on the
 ground, so relative altitude = ENU up; AMSL = origin.alt_m + up (we take the
 geoid as the ellipsoid).
@@ -55,8 +60,9 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
+from cosim.signing import RADIO_STATUS_ID, enable_signing
 from cosim.sim.flight.gps import EkfPositionModel, GpsModel
-from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7
+from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7, latlon_ok
 from cosim.sim.mavlink.param_protocol import ParamProtocol
 
 SYSID = 1
@@ -153,10 +159,44 @@ class MavlinkVehicle:
         self._state = None
         self._t_s = vehicle.t_s
         self._send_home = True
+        self._signing = None            # a cosim.signing.SignatureCheck once require_signing() is called
+        self._command_sources = None    # None: anyone may command (ArduPilot's SYSID_ENFORCE = 0)
+        self.unexpected_source = 0      # messages ignored because of who sent them
 
     # ---------------------------------------------------------------- plumbing
     def attach(self, transport) -> None:
         self.transport = transport
+
+    def require_signing(self, key: bytes, unix_clock: Callable[[], float] | None = None, link_id: int = 0) -> None:
+        """MAVLink 2 signing (cosim.signing): sign what we send; refuse unsigned, wrongly signed
+        and replayed packets, as ArduPilot does once SETUP_SIGNING gave it a key.
+
+        unix_clock: UNIX seconds for the timestamps; default LOG_EPOCH_S + simulated time (a
+        lock-stepped run stays deterministic). `cosim vehicle` passes the wall clock.
+        """
+        clock = unix_clock if unix_clock is not None else (lambda: LOG_EPOCH_S + self._t_s)
+        self._signing = enable_signing(self._mav, key, unix_clock=clock, link_id=link_id)
+
+    def accept_commands_from(self, sources) -> None:
+        """Only these senders may command: (sysid, compid) pairs, compid None = any component of
+        that system (ArduPilot's SYSID_ENFORCE with SYSID_MYGCS). Their HEARTBEATs and RADIO_STATUS
+        still count; everything else from anyone else is ignored and counted (`refused`)."""
+        self._command_sources = frozenset((int(sysid), None if comp is None else int(comp)) for sysid, comp in sources)
+
+    @property
+    def refused(self) -> dict[str, int]:
+        """Packets refused at the door: by signing ('unsigned', 'bad_signature', 'replayed', when
+        signing is on) and 'unexpected_source'."""
+        out = dict(self._signing.refused) if self._signing is not None else {}
+        out["unexpected_source"] = self.unexpected_source
+        return out
+
+    def _trusted(self, msg) -> bool:
+        allowed = self._command_sources
+        if allowed is None or msg.get_msgId() in (mavlink2.MAVLINK_MSG_ID_HEARTBEAT, RADIO_STATUS_ID):
+            return True
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        return (sysid, compid) in allowed or (sysid, None) in allowed
 
     def add_hook(self, fn: Callable[[str, bytes, float], None]) -> None:
         """fn('in'|'out', raw packet, vehicle time s) for every message (e.g. a vehicle-side tlog)."""
@@ -185,12 +225,15 @@ class MavlinkVehicle:
         """Handle what arrived, then send every message due at the vehicle's current time."""
         t_s = self._t_s = self.vehicle.t_s
         self._state = None
+        if self._signing is not None:
+            self._signing.advance()
         if self.transport is not None:
             data = self.transport.read()
             if data:
                 for msg in self._mav.parse_buffer(data) or ():
-                    if msg.get_type() != "BAD_DATA":
-                        self._handle(msg, t_s)
+                    if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
+                        continue
+                    self._handle(msg, t_s)
         if self.gps.due(t_s):
             s = self._st()
             self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
@@ -351,6 +394,9 @@ class MavlinkVehicle:
         target = (getattr(msg, "target_system", SYSID), getattr(msg, "target_component", COMPID))
         if target[0] not in (0, SYSID) or target[1] not in (0, COMPID):
             return  # addressed to someone else
+        if not self._trusted(msg):
+            self.unexpected_source += 1
+            return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "COMMAND_LONG":
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
@@ -480,7 +526,7 @@ class MavlinkVehicle:
     def _reposition(self, frame: int, p: list[float], x: int, y: int, z: float) -> int:
         # ArduPlane handle_command_int_do_reposition: DENIED for a bad location or
         # frame; FAILED unless the change-mode flag is set or we are already GUIDED.
-        if not (-900_000_000 <= x <= 900_000_000 and -1_800_000_000 <= y <= 1_800_000_000) or (x == 0 and y == 0):
+        if not latlon_ok(x, y) or (x == 0 and y == 0):
             return R.MAV_RESULT_DENIED
         try:
             up_m = self._up_from_frame(frame, z)
