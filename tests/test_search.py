@@ -59,7 +59,11 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
     dev = summary["devices"][0]
     assert dev["mac"] == "3c:28:6d:00:00:01" and dev["n_frames"] >= 5
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["terminated"] == summary["terminated"]
-    assert summary["telemetry_impossible"] == {}  # our simulated ArduPlane reports a possible battery
+    # Our simulated ArduPlane reports a possible battery: no sentinel, no NaN. The one kind allowed
+    # is a charging current, which its pack shows when the motor windmills in a descent (how many
+    # depends on the wall-clock pacing of this test; telemetry.py reads them as unknown).
+    kinds = {kind for fields in summary["telemetry_impossible"].values() for kind in fields}
+    assert kinds <= {"negative (charging)"}, summary["telemetry_impossible"]
     assert (tmp_path / "out" / "flight.tlog").stat().st_size > 10_000
     # The truth of a sim: sniffer is known: errors as in cosim run, on mission time.
     assert dev["error_m"] is not None and 0.0 <= dev["error_m"] < 1000.0 and dev["true_enu_m"]
