@@ -21,8 +21,14 @@ estimated with the pairwise-distance lower bound of Kolchinsky & Tracey,
     I >= - sum_i w_i log sum_j w_j exp(-D_B(i, j))
 
 which is 0 when no hypothesis can be told from another and log(1/w) when
-all can. Pure numerics: the planner supplies particles, candidates and the
-kriging variance; the cost in seconds is the planner's.
+all can.
+
+The same predicted powers tell how long a loiter would hold the drone:
+heard_fraction is the share of scans heard on the circle under each
+particle, expected_wait the expected time to the first frame (a Poisson
+stream per device), capped at the planner's wait timeout. Pure numerics:
+the planner supplies particles, candidates and the kriging variance; the
+cost in seconds is the planner's.
 """
 
 from __future__ import annotations
@@ -100,19 +106,17 @@ def expected_information(d: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.maximum(-(inner @ weights), 0.0)
 
 
-def _variance_after(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> tuple[np.ndarray, float]:
-    """The position posterior's variance (trace, m^2) after the outcome particle i would produce,
-    (C, M), and now. Particle j keeps weight w_j exp(-D_ij) (the pairwise reading of the
-    posterior of the bound above)."""
+def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
+    """Expected reduction (m^2) of the position posterior's variance (trace) per candidate.
+
+    After the outcome particle i would produce, particle j keeps weight w_j exp(-D_ij) (the same
+    pairwise reading of the posterior as the bound above); the expected posterior variance is
+    that reweighted spread, averaged over i."""
     k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
     k /= k.sum(axis=2, keepdims=True)
     sq = (particles**2).sum(axis=1)
     mean = k @ particles  # (C, M, 2)
+    var_after = k @ sq - (mean**2).sum(axis=2)  # (C, M)
     m0 = weights @ particles
-    return k @ sq - (mean**2).sum(axis=2), float(weights @ sq - m0 @ m0)
-
-
-def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
-    """Expected reduction (m^2) of the position posterior's variance (trace) per candidate."""
-    after, now = _variance_after(d, weights, particles)
-    return np.maximum(now - after @ weights, 0.0)
+    var_now = weights @ sq - m0 @ m0
+    return np.maximum(var_now - var_after @ weights, 0.0)
