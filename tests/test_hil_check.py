@@ -334,6 +334,17 @@ def test_the_sitl_command_line_is_the_documented_one():
 
 # ----------------------------------------------------------------------------- end to end, real firmware
 
+def _hil_check(firmware_args: list[str], out: Path) -> dict:
+    """tools/hil_check.py's short flight, as docs/benchmarks.md runs it; its report, all checks passed."""
+    r = subprocess.run([sys.executable, str(REPO / "tools" / "hil_check.py"), *firmware_args,
+                        "--search-s", "240", "--duration", "480", "--out", str(out)],
+                       capture_output=True, text=True, timeout=1400)
+    report = json.loads(r.stdout)
+    assert r.returncode == 0, json.dumps(report["checks"], indent=1) + r.stderr[-3000:]
+    assert report["pass"] and len(report["checks"]) == 7
+    return report
+
+
 _AP = os.environ.get("COSIM_ARDUPILOT")
 
 
@@ -343,12 +354,7 @@ _AP = os.environ.get("COSIM_ARDUPILOT")
                            "flies ~8 min of real time")
 @pytest.mark.timeout(1500)
 def test_end_to_end_against_real_arduplane_sitl(tmp_path):
-    r = subprocess.run([sys.executable, str(REPO / "tools" / "hil_check.py"), "--ardupilot", _AP,
-                        "--search-s", "240", "--duration", "480", "--out", str(tmp_path / "run")],
-                       capture_output=True, text=True, timeout=1400)
-    report = json.loads(r.stdout)
-    assert r.returncode == 0, json.dumps(report["checks"], indent=1) + r.stderr[-3000:]
-    assert report["pass"] and len(report["checks"]) == 7
+    _hil_check(["--ardupilot", _AP], tmp_path / "run")
 
 
 _PX4 = os.environ.get("COSIM_PX4")
@@ -360,9 +366,4 @@ _PX4 = os.environ.get("COSIM_PX4")
                            "and uses PX4 instance 0 (/tmp/px4-sock-0) and UDP 14550")
 @pytest.mark.timeout(1500)
 def test_end_to_end_against_real_px4_sitl(tmp_path):
-    r = subprocess.run([sys.executable, str(REPO / "tools" / "hil_check.py"), "--px4", _PX4,
-                        "--search-s", "240", "--duration", "480", "--out", str(tmp_path / "run")],
-                       capture_output=True, text=True, timeout=1400)
-    report = json.loads(r.stdout)
-    assert r.returncode == 0, json.dumps(report["checks"], indent=1) + r.stderr[-3000:]
-    assert report["pass"] and len(report["checks"]) == 7 and report["params_after_restart"] == "all kept"
+    assert _hil_check(["--px4", _PX4], tmp_path / "run")["params_after_restart"] == "all kept"

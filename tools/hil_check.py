@@ -445,6 +445,16 @@ def start_bridge(cmd: list[str], out: Path, bridge_log) -> subprocess.Popen:
     return bridge
 
 
+def wait_flight(bridge: subprocess.Popen, firmware: subprocess.Popen, name: str, firmware_log: Path,
+                wall_limit: float) -> None:
+    """Until the bridge ends (its --duration), the firmware dies, or the wall-clock limit passes."""
+    while bridge.poll() is None and time.monotonic() < wall_limit:
+        if firmware.poll() is not None:
+            log(f"{name} ended early (exit {firmware.returncode}): see {firmware_log}")
+            return
+        time.sleep(1.0)
+
+
 def fly(args, scenario, binary: Path, plane_parm: Path, out: Path) -> str:
     """Run bridge + SITL + arming; return what the arming said. The run folder is `out`."""
     out.mkdir(parents=True, exist_ok=True)
@@ -464,11 +474,7 @@ def fly(args, scenario, binary: Path, plane_parm: Path, out: Path) -> str:
         arming = arm_when_in_auto(SERIAL1_URL, time.monotonic() + args.arm_timeout,
                                   lambda: bridge.poll() is None and sitl.poll() is None)
         log(arming)
-        while bridge.poll() is None and time.monotonic() < wall_limit:
-            if sitl.poll() is not None:
-                log(f"SITL ended early (exit {sitl.returncode}): see {out / 'sitl' / 'sitl.log'}")
-                break
-            time.sleep(1.0)
+        wait_flight(bridge, sitl, "SITL", out / "sitl" / "sitl.log", wall_limit)
         return arming
     finally:
         if sitl is not None:
@@ -649,11 +655,7 @@ def fly_px4(args, binary: Path, etc: Path, out: Path) -> dict:
                                                  lambda: MISSION_FLYING in (out / "bridge.log").read_text()[mark:],
                                                  px4_log_path)
         log(said["arming"])
-        while bridge.poll() is None and time.monotonic() < wall_limit:
-            if px4.poll() is not None:
-                log(f"PX4 ended early (exit {px4.returncode}): see {px4_log_path}")
-                break
-            time.sleep(1.0)
+        wait_flight(bridge, px4, "PX4", px4_log_path, wall_limit)
         return said
     finally:
         if px4 is not None:
