@@ -15,7 +15,7 @@ from pathlib import Path
 
 from cosim.errors import UserError
 from cosim.geo import GeoOrigin
-from cosim.onboard.locate.bayes_planner import BayesParams
+from cosim.onboard.locate.bayes_planner import ACQUISITIONS, BayesParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.yamlpath import Doc, Section, load_yaml
 
@@ -335,7 +335,7 @@ def _bayes(sec: Section) -> BayesParams:
         min_frames=sec.number("min_frames", d.min_frames, lo=1, hi=10000, integer=True),
         margin_m=sec.number("margin_m", d.margin_m, lo=0, hi=5000, lo_open=True),
         radius_factors=tuple(float(f) for f in factors),
-        acquisition=sec.choice("acquisition", ("information", "staged", "variance"), d.acquisition),
+        acquisition=sec.choice("acquisition", ACQUISITIONS, d.acquisition),
         stage_m2=sec.number("stage_m2", d.stage_m2, lo=0, hi=1e9, lo_open=True),
         ring_centres=sec.number("ring_centres", d.ring_centres, lo=0, hi=64, integer=True),
         rhythm_prior_s=sec.number("rhythm_prior_s", d.rhythm_prior_s, lo=0.1, hi=3600),

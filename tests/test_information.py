@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from scipy.special import ndtr
 
-from cosim.onboard.locate.information import (circle_points, expected_information, expected_variance_reduction,
+from cosim.onboard.locate.information import (circle_points, expected_distance_reduction, expected_information,
+                                              expected_variance_reduction,
                                               expected_wait, heard_fraction, pairwise_distances, predicted_power)
 from cosim.onboard.locate.radio_model import RadioModel
 
@@ -52,6 +53,24 @@ def test_a_loiter_over_one_phone_tells_it_from_a_far_one_and_teaches_nothing_bet
     # both far: silence either way, nothing learnt
     assert expected_information(d_blind, w)[0] == pytest.approx(0.0, abs=1e-6)
     assert expected_variance_reduction(d_blind, w, np.array([far_a, far_b]))[0] == pytest.approx(0.0, abs=1e-3)
+    # the mean distance to the centre: half the gap between two equal hypotheses, all of it learnt
+    gap = float(np.hypot(*(np.array(far_a) - np.array(near))))
+    assert expected_distance_reduction(d_told, w, pts)[0] == pytest.approx(gap / 2.0, rel=1e-6)
+    assert expected_distance_reduction(d_blind, w, np.array([far_a, far_b]))[0] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_the_distance_criterion_is_a_length_and_the_variance_an_area():
+    # The same outcomes over a posterior twice the size: metres double, square metres quadruple,
+    # so a far hypothesis of little weight counts for less under the distance.
+    rng = np.random.default_rng(3)
+    pts = rng.normal(0.0, 100.0, (12, 2))
+    w = rng.dirichlet(np.ones(12))
+    d = rng.uniform(0.0, 3.0, (2, 12, 12))
+    d = (d + np.transpose(d, (0, 2, 1))) / 2.0
+    d[:, np.arange(12), np.arange(12)] = 0.0
+    np.testing.assert_allclose(expected_distance_reduction(d, w, 2.0 * pts), 2.0 * expected_distance_reduction(d, w, pts))
+    np.testing.assert_allclose(expected_variance_reduction(d, w, 2.0 * pts), 4.0 * expected_variance_reduction(d, w, pts))
+    assert (expected_distance_reduction(d, w, pts) > 0).all()
 
 
 def test_shadowing_already_known_at_a_place_makes_its_reading_sharper():

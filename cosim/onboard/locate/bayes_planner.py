@@ -25,8 +25,10 @@ the model, the acquisition and the stop rule:
   The variance alone, while the posterior is spread over the area, is
   dominated by far places of little weight, and ruling those out by silence
   outscores going back to where the phone was heard; the information alone
-  is blind to the size of a posterior that is one blob. Several devices: the
-  gains add, each variance reduction relative to the device's own variance.
+  is blind to the size of a posterior that is one blob. `distance` scores
+  the expected fall of the posterior's mean distance to its centre, a first
+  moment between the two. Several devices: the gains add, each variance or
+  distance reduction relative to the device's own.
   A candidate from which the way home would break the battery reserve is
   never chosen.
 - stop rule: a device is located when its 90 % credible region is smaller
@@ -46,13 +48,15 @@ from cosim.onboard.energy import leg, leg_energy_wh
 from cosim.onboard.locate import acquisition as acq
 from cosim.onboard.locate.area import Area
 from cosim.onboard.locate.bayes import DevicePosterior, Grid, PosteriorView
-from cosim.onboard.locate.information import (POINTS, circle_points, expected_information, expected_variance_reduction,
-                                              expected_wait, heard_fraction,
+from cosim.onboard.locate.information import (POINTS, circle_points, expected_distance_reduction, expected_information,
+                                              expected_variance_reduction, expected_wait, heard_fraction,
                                               pairwise_distances, predicted_power)
 from cosim.onboard.locate.planner import Decision, Estimate, Planner, PlannerParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.rhythm import ProbeRhythm
 from cosim.onboard.locate.silence import silence_blocks
+
+ACQUISITIONS = ("staged", "variance", "information", "distance")
 
 
 @dataclass(frozen=True)
@@ -79,7 +83,7 @@ class BayesParams:
     rhythm_prior_s: float = 30.0
     block_m: float | None = None
     estimate_every_s: float = 10.0
-    acquisition: str = "staged"  # staged | variance (m^2) | information (nats), per second of flight
+    acquisition: str = "staged"  # staged | variance (m^2) | information (nats) | distance (m), per second
     stage_m2: float = 50000.0  # staged: information while the 90 % region is larger, variance after
     home_factor: float = 1.5  # as ReserveRule: the way home costs more than cruise
     margin_s: float = 60.0
@@ -92,8 +96,8 @@ class BayesParams:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 bad(key, "must be a finite number > 0")
-        if self.acquisition not in ("information", "staged", "variance"):
-            bad("acquisition", "must be 'information', 'staged' or 'variance'")
+        if self.acquisition not in ACQUISITIONS:
+            bad("acquisition", f"must be one of {', '.join(ACQUISITIONS)}")
         if not 0 < self.margin_prior <= 1:
             bad("margin_prior", "must be in (0, 1]")
         if not self.radius_factors or any(isinstance(f, bool) or not (isinstance(f, (int, float)) and 1.0 <= f <= 10.0)
@@ -345,8 +349,14 @@ class BayesPlanner(Planner):
         gain = np.zeros(len(centres))
         for mac, (pts, w, mu, frac, tau) in zip(active, seen):
             d = pairwise_distances(mu, model, stay / POINTS / tau, frac)
-            if self._acquisition(mac) == "information":
+            kind = self._acquisition(mac)
+            if kind == "information":
                 gain += expected_information(d, w)
+            elif kind == "distance":
+                m0 = w @ pts
+                spread = float(w @ np.hypot(pts[:, 0] - m0[0], pts[:, 1] - m0[1]))
+                # Several devices: relative to each one's spread, as for the variance below.
+                gain += expected_distance_reduction(d, w, pts) / (max(spread, 1.0) if len(active) > 1 else 1.0)
             elif len(active) == 1:
                 gain += expected_variance_reduction(d, w, pts)
             else:

@@ -120,3 +120,21 @@ def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: n
     m0 = weights @ particles
     var_now = weights @ sq - m0 @ m0
     return np.maximum(var_now - var_after @ weights, 0.0)
+
+
+def expected_distance_reduction(d: np.ndarray, weights: np.ndarray, particles: np.ndarray) -> np.ndarray:
+    """Expected reduction (m) of the posterior's mean distance to its centre per candidate.
+
+    The same reweighting as expected_variance_reduction, scored on the first moment: the distance
+    a ground team walks from the estimate. The variance squares far places of little weight and
+    chases them; the information is blind to the size of a single blob; the mean distance is
+    neither."""
+    k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
+    k /= k.sum(axis=2, keepdims=True)
+    mean = k @ particles  # (C, M, 2)
+    dist = np.hypot(particles[None, None, :, 0] - mean[:, :, None, 0],
+                    particles[None, None, :, 1] - mean[:, :, None, 1])  # (C, M, M)
+    after = np.einsum("cij,cij->ci", k, dist) @ weights
+    m0 = weights @ particles
+    now = float(weights @ np.hypot(particles[:, 0] - m0[0], particles[:, 1] - m0[1]))
+    return np.maximum(now - after, 0.0)
