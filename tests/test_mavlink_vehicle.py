@@ -185,10 +185,10 @@ def test_a_stalled_upload_is_re_requested_then_cancelled():
     assert g.of("MISSION_ACK", msgs)[0].type == mavlink2.MAV_MISSION_OPERATION_CANCELLED
 
 
-def test_non_waypoint_items_and_fence_uploads_are_refused():
+def test_non_waypoint_items_and_rally_uploads_are_refused():
     g = Gcs()
     g.run(1.0)
-    g.mav.mission_count_send(1, 1, 2, mavlink2.MAV_MISSION_TYPE_FENCE)
+    g.mav.mission_count_send(1, 1, 2, mavlink2.MAV_MISSION_TYPE_RALLY)   # fences: tests/test_failsafe.py
     assert g.of("MISSION_ACK", g.run(1.0))[0].type == mavlink2.MAV_MISSION_UNSUPPORTED
     g.mav.mission_count_send(1, 1, 2)
     g.run(0.5)
@@ -219,7 +219,7 @@ def test_param_protocol_lists_reads_and_sets_by_arduplane_name():
     g.run(1.0)
     g.mav.param_request_list_send(1, 1)
     values = g.of("PARAM_VALUE", g.run(1.0))
-    names = g.vehicle.autopilot.params.names()
+    names = g.vehicle.autopilot.params.names() + g.mv.failsafe_params.names()
     assert len(values) == len(names) and values[0].param_count == len(names)
     assert sorted(v.param_index for v in values) == list(range(len(names)))
     g.mav.param_request_read_send(1, 1, b"TRIM_ARSPD_CM", -1)

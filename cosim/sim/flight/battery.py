@@ -118,6 +118,7 @@ class Battery:
         self._current_a = 0.0
         self._consumed_ah = 0.0
         self._consumed_wh = 0.0
+        self._sag_v = 0.0
         self._voltage_v = self.open_circuit_voltage_v
 
     # -------------------------------------------------------------- dynamics
@@ -129,13 +130,37 @@ class Battery:
         current (left-point rule); energy and charge are accumulated with it.
         """
         i = float(current_a)
-        v = self.cells * ocv_per_cell(self._soc) - i * self.internal_resistance_ohm
+        v = self.cells * ocv_per_cell(self._soc) - i * self.internal_resistance_ohm - self._sag_v
         self._current_a = i
         self._voltage_v = v
         dq_ah = i * dt_s / 3600.0
         self._consumed_ah += dq_ah
         self._consumed_wh += v * dq_ah
         self._soc = max(0.0, self._soc - dq_ah / self.capacity_ah)
+
+    # -------------------------------------------------------------- faults (for a fault injector)
+
+    def lose_capacity(self, fraction: float) -> None:
+        """A failing cell: `fraction` (0..1) of the charge left is gone at once.
+
+        The state of charge drops, so the voltage drops with it; the coulomb count
+        (consumed_mah) does not see it, as a real current sensor would not, so only a
+        voltage failsafe (BATT_LOW_VOLT / BATT_CRT_VOLT) can notice.
+        """
+        f = _number("lose_capacity fraction", fraction, positive=False)
+        if f > 1.0:
+            raise UserError(f"battery lose_capacity fraction must be in 0..1, got {fraction!r}")
+        self._soc *= 1.0 - f
+
+    def set_voltage_sag(self, sag_v: float) -> None:
+        """An extra drop of the terminal voltage by sag_v volts (>= 0; 0 ends it) from the next
+        step on: a failing cell's or connector's resistance. Counted in voltage_v, in the supply
+        the motor sees and in the energy delivered."""
+        self._sag_v = _number("voltage sag_v", sag_v, positive=False)
+
+    @property
+    def voltage_sag_v(self) -> float:
+        return self._sag_v
 
     # -------------------------------------------------------------- readings
 
@@ -155,7 +180,7 @@ class Battery:
 
     def voltage_at(self, current_a: float) -> float:
         """Terminal voltage now if current_a were drawn, V."""
-        return self.open_circuit_voltage_v - current_a * self.internal_resistance_ohm
+        return self.open_circuit_voltage_v - current_a * self.internal_resistance_ohm - self._sag_v
 
     @property
     def current_a(self) -> float:

@@ -138,6 +138,7 @@ class Vehicle:
         self._state_steps = 0           # step count the cached state belongs to
         self._nav = _NavReader(self.airframe)
         self._nav_last, self._nav_steps = None, -1  # the autopilot's last read and its step count
+        self._nav_error = (0.0, 0.0)    # what the autopilot's position estimate is off by (m)
         self._af_state = self.airframe.state
         self.controls = self.autopilot.update(self._af_state, self._dt_ap_s)
         self._supply_v = self.battery.voltage_v
@@ -174,7 +175,24 @@ class Vehicle:
         if abs(volts - self._supply_v) > SUPPLY_DEADBAND_V:
             self.airframe.set_supply_voltage(volts)
             self._supply_v = volts
-        self.controls = self.autopilot.update_values(*nav[:13], self._dt_ap_s)
+        self.controls = self.autopilot.update_values(*self._as_estimated(nav), self._dt_ap_s)
+
+    def _as_estimated(self, nav: tuple) -> tuple:
+        """nav[:13] with the position the autopilot believes (truth + nav error)."""
+        de, dn = self._nav_error
+        if de == 0.0 and dn == 0.0:
+            return nav[:13]
+        return (nav[0] + de, nav[1] + dn, *nav[2:13])
+
+    def set_nav_error(self, east_m: float, north_m: float) -> None:
+        """From the next tick on, the autopilot navigates on a position off the truth by
+        (east_m, north_m): a GPS glitch it followed, or a dead-reckoning drift without GPS.
+        (0, 0) ends it. The airframe, the radio and the track keep the true position."""
+        self._nav_error = (finite("nav error east_m", east_m), finite("nav error north_m", north_m))
+
+    @property
+    def nav_error_en_m(self) -> tuple[float, float]:
+        return self._nav_error
 
     def _run_ticks(self, ticks: int) -> None:
         """`ticks` x (2 airframe steps + _tick), with everything looked up once (the hot loop)."""
@@ -186,6 +204,10 @@ class Vehicle:
         dt = self._dt_ap_s
         supply = self._supply_v
         controls = self.controls
+        if self._nav_error != (0.0, 0.0):   # rare (a fault): keep the hot loop below untouched
+            estimated = self._as_estimated
+            update_plain = update
+            update = lambda *values: update_plain(*estimated(values), values[-1])
         for _ in range(ticks):
             airframe_step(controls, AUTOPILOT_DIVIDER)
             nav = read(supply)

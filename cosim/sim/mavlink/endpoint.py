@@ -62,6 +62,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from cosim.errors import UserError
 from cosim.signing import RADIO_STATUS_ID, enable_signing
 from cosim.sim.flight.gps import EkfPositionModel, GpsModel
+from cosim.sim.mavlink.failsafe import Failsafes, dead_reckoning_error_m
+from cosim.sim.mavlink.failsafe_params import FailsafeParams
+from cosim.sim.mavlink.fence import zones_from_items
 from cosim.sim.mavlink.mission_protocol import MissionProtocol, deg_e7, latlon_ok
 from cosim.sim.mavlink.param_protocol import ParamProtocol
 
@@ -96,6 +99,10 @@ _FTP_FILE_OPS = (3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16)   # list, open
 _FTP_ERR_UNKNOWN_COMMAND, _FTP_ERR_FILE_NOT_FOUND = 7, 10
 _EPS_S = 1e-6      # time tolerance: JSBSim's clock is a sum of 1/120 s steps
 _WIND_TAU_S = 10.0  # the EKF's wind estimate is smooth: low-pass the true wind (assumed time constant)
+# How fast a dead-reckoned position drifts once the GPS is gone (m/s east, north): the airspeed
+# is measured but the wind is no longer observed, so its estimate's error (assumed ~0.3 m/s) is
+# integrated into the position.
+DEAD_RECKONING_DRIFT_EN_MPS = (0.2, -0.2)
 
 R = mavlink2  # short alias for MAV_RESULT_* below
 
@@ -154,7 +161,11 @@ class MavlinkVehicle:
         self._missions = MissionProtocol(self._mav, self.autopilot, origin, up_from_frame=self._up_from_frame,
                                          current_up_m=lambda: self._st().up_m,
                                          send_current=lambda: self._send_named("MISSION_CURRENT"))
-        self._params = ParamProtocol(self._mav, self.autopilot)
+        self.failsafe_params = FailsafeParams()
+        self.failsafes = Failsafes(self.autopilot, vehicle.battery, self.failsafe_params, self.send_text)
+        self._missions.on_fence = self._install_fence
+        self._params = ParamProtocol(self._mav, self.autopilot, extra=(self.failsafe_params,))
+        self._gps_glitch_en = (0.0, 0.0)
         self._wind_ned = None
         self._state = None
         self._t_s = vehicle.t_s
@@ -166,6 +177,71 @@ class MavlinkVehicle:
     # ---------------------------------------------------------------- plumbing
     def attach(self, transport) -> None:
         self.transport = transport
+
+    # ---------------------------------------------------------------- fault hooks
+    # For a fault injector (the `faults:` of a scenario) or a test: each takes effect at the
+    # next tick and lasts until called again; the failsafes see them as ArduPlane would.
+    def set_gps_available(self, available: bool) -> None:
+        """GPS fix on (True) or lost (False). While lost: GPS_RAW_INT says NO_FIX with 0
+        satellites, SYS_STATUS's GPS health bit is clear, the navigation and GLOBAL_POSITION_INT
+        dead-reckon (their error grows at DEAD_RECKONING_DRIFT_EN_MPS) and, after FS_LONG_TIMEOUT,
+        the long failsafe action (FS_LONG_ACTN) is taken (failsafe.py). Back: the estimate
+        snaps onto the GPS again, as the EKF resets to it."""
+        self.failsafes.set_gps(bool(available), self._t_s)
+        if available:
+            self._apply_nav_error(self._gps_glitch_en)
+
+    def set_gps_glitch(self, east_m: float, north_m: float) -> None:
+        """A GPS glitch: every fix from now on is off the truth by (east_m, north_m) metres
+        (a jump of tens of metres); the EKF follows it, so GLOBAL_POSITION_INT and the
+        navigation are off by as much. (0, 0) ends it."""
+        e = float(east_m)
+        n = float(north_m)
+        if not (math.isfinite(e) and math.isfinite(n)):
+            raise UserError(f"GPS glitch ({east_m!r}, {north_m!r}) m must be finite")
+        self._gps_glitch_en = (e, n)
+        if self.failsafes.gps_ok:
+            self._apply_nav_error(self._gps_glitch_en)
+
+    def lose_battery_capacity(self, fraction: float) -> None:
+        """A failing cell: `fraction` (0..1) of the charge left is gone (Battery.lose_capacity)."""
+        self.vehicle.battery.lose_capacity(fraction)
+
+    def set_battery_sag(self, sag_v: float) -> None:
+        """An extra terminal-voltage drop of sag_v volts until set to 0 (Battery.set_voltage_sag)."""
+        self.vehicle.battery.set_voltage_sag(sag_v)
+
+    def send_text(self, severity: int, text: str) -> None:
+        """A STATUSTEXT (MAV_SEVERITY_*, at most 50 characters as ArduPilot sends them)."""
+        self._send(self._mav.statustext_encode(severity, text[:50].encode("ascii", "replace")))
+
+    def _apply_nav_error(self, error_en: tuple[float, float]) -> None:
+        set_error = getattr(self.vehicle, "set_nav_error", None)
+        if set_error is not None:
+            set_error(*error_en)
+
+    def _nav_error(self) -> tuple[float, float]:
+        get = getattr(self.vehicle, "nav_error_en_m", None)
+        return get if get is not None else (0.0, 0.0)
+
+    def _install_fence(self, items: list[tuple]) -> None:
+        """A fence upload's items -> the failsafes' zones (UserError: refused, nothing installed)."""
+        origin = self.origin
+        zones = zones_from_items(items, lambda lat, lon: origin.to_enu(lat, lon, origin.alt_m)[:2])
+        self.failsafes.set_zones(zones)
+
+    def _run_failsafes(self, t_s: float) -> None:
+        if not self.failsafes.due(t_s):
+            return
+        lost_s = self.failsafes.gps_lost_s
+        if lost_s is not None:
+            dr = dead_reckoning_error_m(t_s - lost_s, DEAD_RECKONING_DRIFT_EN_MPS)
+            g = self._gps_glitch_en
+            self._apply_nav_error((g[0] + dr[0], g[1] + dr[1]))
+        e, n, up = self.vehicle.position_enu() if hasattr(self.vehicle, "position_enu") else (
+            self._st().east_m, self._st().north_m, self._st().up_m)
+        de, dn = self._nav_error()
+        self.failsafes.update(t_s, e + de, n + dn, up - self.home_up_m)
 
     def require_signing(self, key: bytes, unix_clock: Callable[[], float] | None = None, link_id: int = 0) -> None:
         """MAVLink 2 signing (cosim.signing): sign what we send; refuse unsigned, wrongly signed
@@ -234,10 +310,16 @@ class MavlinkVehicle:
                     if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
                         continue
                     self._handle(msg, t_s)
+        self._run_failsafes(t_s)
         if self.gps.due(t_s):
             s = self._st()
-            self._fix = self.gps.fix(t_s, s.east_m, s.north_m, s.up_m, s.vel_ned_mps)
-            self._fix_latlon_e7 = self._offset_latlon_e7(s, self._fix.east_m - s.east_m, self._fix.north_m - s.north_m)
+            if self.failsafes.gps_ok:
+                ge, gn = self._gps_glitch_en
+                self._fix = self.gps.fix(t_s, s.east_m + ge, s.north_m + gn, s.up_m, s.vel_ned_mps)
+                self._fix_latlon_e7 = self._offset_latlon_e7(s, self._fix.east_m - s.east_m,
+                                                             self._fix.north_m - s.north_m)
+            else:
+                self.gps.next_fix_s = t_s + self.gps.period_s
         if t_s + _EPS_S >= self._next_heartbeat_s:
             self._next_heartbeat_s = _next_due(self._next_heartbeat_s, HEARTBEAT_PERIOD_S, t_s)
             self._send_heartbeat()
@@ -278,7 +360,8 @@ class MavlinkVehicle:
         if mode != 0:  # not MANUAL: ArduPlane adds GUIDED_ENABLED for its navigating modes
             base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
         # ArduPlane reports CRITICAL while a failsafe is active; ours is the flat battery.
-        state = mavlink2.MAV_STATE_CRITICAL if getattr(self.vehicle.battery, "empty", False) else mavlink2.MAV_STATE_ACTIVE
+        critical = getattr(self.vehicle.battery, "empty", False) or self.failsafes.critical
+        state = mavlink2.MAV_STATE_CRITICAL if critical else mavlink2.MAV_STATE_ACTIVE
         self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                               base, mode, state))
 
@@ -297,6 +380,9 @@ class MavlinkVehicle:
         if name == "GLOBAL_POSITION_INT":
             s = self._st()
             e, n, u = self.ekf.estimate(self._t_s, s.east_m, s.north_m, s.up_m)
+            de, dn = self._nav_error()
+            if de or dn:
+                e, n = e + de, n + dn
             lat, lon = self._offset_latlon_e7(s, e - s.east_m, n - s.north_m)
             alt = self.origin.alt_m + u
             vn, ve, vd = s.vel_ned_mps
@@ -312,6 +398,11 @@ class MavlinkVehicle:
             alt = self.origin.alt_m + f.up_m
             vn, ve, _ = f.vel_ned_mps
             cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
+            if not self.failsafes.gps_ok:   # ArduPilot: the last position, no fix, unknown accuracy
+                self._send(m.gps_raw_int_encode(int(round(self._t_s * 1e6)), mavlink2.GPS_FIX_TYPE_NO_FIX, lat, lon,
+                                                int(round(alt * 1000)), 65535, 65535, 0, 65535, 0,
+                                                int(round(alt * 1000)), 0, 0, 0, 0, 0))
+                return True
             self._send(m.gps_raw_int_encode(int(round(f.t_s * 1e6)), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon,
                                             int(round(alt * 1000)), 90, 150, int(round(math.hypot(vn, ve) * 100)),
                                             cog, f.satellites, int(round(alt * 1000)), int(round(f.h_acc_m * 1000)),
@@ -334,7 +425,8 @@ class MavlinkVehicle:
             # GEOFENCE reported healthy (no breach) though not present, as ArduPilot does:
             # ground stations read a present-but-unhealthy fence bit as a breach.
             health = sensors | mavlink2.MAV_SYS_STATUS_GEOFENCE
-            self._send(m.sys_status_encode(sensors, sensors, health, 200, b["voltage_mv"], b["current_ca"],
+            present, enabled, health = self.failsafes.sys_status_bits(sensors, sensors, health)
+            self._send(m.sys_status_encode(present, enabled, health, 200, b["voltage_mv"], b["current_ca"],
                                            b["remaining_pct"], 0, 0, 0, 0, 0, 0))
         elif name == "BATTERY_STATUS":
             b = _battery_fields(self.vehicle.battery)
@@ -398,7 +490,10 @@ class MavlinkVehicle:
             self.unexpected_source += 1
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if kind == "COMMAND_LONG":
+        if kind == "HEARTBEAT":
+            if src != (SYSID, COMPID):
+                self.failsafes.heard_heartbeat(t_s)
+        elif kind == "COMMAND_LONG":
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
             x, y = deg_e7(msg.param5), deg_e7(msg.param6)
             result = self._command(msg.command, mavlink2.MAV_FRAME_GLOBAL_RELATIVE_ALT, p, x, y, msg.param7, t_s)

@@ -12,6 +12,10 @@ ArduPlane/GCS_Mavlink.cpp) is the reference for every rule:
   MISSION_MAX_RETRIES), MISSION_ACK once all are in. Item 0 is home and is
   not flown; only NAV_WAYPOINT items are taken.
 - Download (MISSION_REQUEST_LIST / MISSION_REQUEST_INT), MISSION_CLEAR_ALL.
+- The fence (mission_type MAV_MISSION_TYPE_FENCE) the same way both ways: items
+  from seq 0 (no home), only the fence commands of fence.py; an upload that does
+  not make a fence (a polygon short of vertices) is MAV_MISSION_INVALID and the
+  fence in force stays. `on_fence(items)` installs it (raising UserError refuses).
 - MISSION_ITEM_INT with current=2 (guided point; GUIDED mode only) and
   current=3 (altitude change).
 """
@@ -24,6 +28,10 @@ from collections.abc import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.errors import UserError
+from cosim.sim.mavlink.fence import FENCE_COMMANDS
+
+_MISSION = mavlink2.MAV_MISSION_TYPE_MISSION
+_FENCE = mavlink2.MAV_MISSION_TYPE_FENCE
 
 MISSION_RETRY_S = 1.0       # re-request a stalled mission item after this long
 MISSION_MAX_RETRIES = 5
@@ -54,8 +62,10 @@ class MissionProtocol:
         self._current_up_m = current_up_m
         self._send_current = send_current
         self.items: list[tuple] = []   # (command, frame, lat_e7, lon_e7, z, p1..p4) incl. home at 0
+        self.fence_items: list[tuple] = []   # the same, from seq 0
+        self.on_fence: Callable[[list[tuple]], object] | None = None
         self._upload: dict | None = None
-        self._last_upload: tuple | None = None   # (src, count, MAV_MISSION_RESULT) of the last finished upload
+        self._last_upload: tuple | None = None   # (src, count, MAV_MISSION_RESULT, mission_type) of the last finished upload
         self._last_mission_index = autopilot.mission_index
         self._last_mission_done = autopilot.mission_done
 
@@ -92,20 +102,43 @@ class MissionProtocol:
     def _mission_ack(self, src, result: int, mission_type: int = 0) -> None:
         self._send(self._mav.mission_ack_encode(src[0], src[1], result, mission_type))
 
+    def _request(self, src, seq: int, mission_type: int) -> None:
+        self._send(self._mav.mission_request_int_encode(src[0], src[1], seq, mission_type))
+
+    def _stored(self, mission_type: int) -> list[tuple]:
+        return self.fence_items if mission_type == _FENCE else self.items
+
+    def _set_fence(self, items: list[tuple]) -> int:
+        """Install fence items -> MAV_MISSION_RESULT (refused: the fence in force stays)."""
+        if any(item[0] not in FENCE_COMMANDS for item in items):
+            return mavlink2.MAV_MISSION_UNSUPPORTED
+        try:
+            if self.on_fence is not None:
+                self.on_fence(list(items))
+        except UserError:
+            return mavlink2.MAV_MISSION_INVALID
+        self.fence_items = list(items)
+        return mavlink2.MAV_MISSION_ACCEPTED
+
     def _mission_message(self, kind: str, msg, src, t_s: float) -> None:
         mission_type = getattr(msg, "mission_type", 0)
         if kind == "MISSION_COUNT":
-            if mission_type != mavlink2.MAV_MISSION_TYPE_MISSION:
+            if mission_type not in (_MISSION, _FENCE):
                 self._mission_ack(src, mavlink2.MAV_MISSION_UNSUPPORTED, mission_type)
             elif msg.count > MISSION_MAX_ITEMS:
-                self._mission_ack(src, mavlink2.MAV_MISSION_NO_SPACE)
+                self._mission_ack(src, mavlink2.MAV_MISSION_NO_SPACE, mission_type)
             elif msg.count == 0:
-                self.items = []
-                self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED)
+                result = mavlink2.MAV_MISSION_ACCEPTED
+                if mission_type == _FENCE:
+                    result = self._set_fence([])
+                else:
+                    self.items = []
+                self._mission_ack(src, result, mission_type)
             else:
                 self._last_upload = None
-                self._upload = {"src": src, "count": msg.count, "items": [], "t_s": t_s, "retries": 0}
-                self._send(self._mav.mission_request_int_encode(src[0], src[1], 0))
+                self._upload = {"src": src, "count": msg.count, "items": [], "t_s": t_s, "retries": 0,
+                                "type": mission_type}
+                self._request(src, 0, mission_type)
         elif kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             if kind == "MISSION_ITEM_INT":
                 lat_e7, lon_e7 = msg.x, msg.y
@@ -116,24 +149,29 @@ class MissionProtocol:
                 self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_PARAM5_X if bad_lat
                                   else mavlink2.MAV_MISSION_INVALID_PARAM6_Y)
                 return
-            if msg.current in (2, 3):
+            if msg.current in (2, 3) and getattr(msg, "mission_type", 0) == _MISSION:
                 self._guided_item(msg, lat_e7, lon_e7, src)
                 return
             self._upload_item(msg, lat_e7, lon_e7, src, t_s)
         elif kind == "MISSION_REQUEST_LIST":
-            count = len(self.items) if mission_type == mavlink2.MAV_MISSION_TYPE_MISSION else 0
+            count = len(self._stored(mission_type)) if mission_type in (_MISSION, _FENCE) else 0
             self._send(self._mav.mission_count_encode(src[0], src[1], count, mission_type))
         elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if not 0 <= msg.seq < len(self.items):
-                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE)
+            stored = self._stored(mission_type)
+            if not 0 <= msg.seq < len(stored):
+                self._mission_ack(src, mavlink2.MAV_MISSION_INVALID_SEQUENCE, mission_type)
                 return
-            cmd, frame, lat_e7, lon_e7, z, p1, p2, p3, p4 = self.items[msg.seq]
-            current = 1 if msg.seq == self.autopilot.mission_index + 1 else 0
+            cmd, frame, lat_e7, lon_e7, z, p1, p2, p3, p4 = stored[msg.seq]
+            current = 1 if mission_type == _MISSION and msg.seq == self.autopilot.mission_index + 1 else 0
             self._send(self._mav.mission_item_int_encode(src[0], src[1], msg.seq, frame, cmd, current, 1,
-                                                         p1, p2, p3, p4, lat_e7, lon_e7, z))
+                                                         p1, p2, p3, p4, lat_e7, lon_e7, z, mission_type))
         elif kind == "MISSION_CLEAR_ALL":
-            self.items = []
-            self._mission_ack(src, mavlink2.MAV_MISSION_ACCEPTED, mission_type)
+            result = mavlink2.MAV_MISSION_ACCEPTED
+            if mission_type in (_FENCE, mavlink2.MAV_MISSION_TYPE_ALL):
+                result = self._set_fence([])
+            if mission_type in (_MISSION, mavlink2.MAV_MISSION_TYPE_ALL):
+                self.items = []
+            self._mission_ack(src, result, mission_type)
         elif kind == "MISSION_SET_CURRENT":
             self._send_current()
 
@@ -157,27 +195,28 @@ class MissionProtocol:
 
     def _upload_item(self, msg, lat_e7: int, lon_e7: int, src, t_s: float) -> None:
         up = self._upload
+        mission_type = getattr(msg, "mission_type", 0)
         if up is None:
             done = self._last_upload
-            if done is not None and done[0] == src and msg.seq == done[1] - 1:
-                self._mission_ack(src, done[2])   # our ACK was lost: the sender repeats its last item
+            if done is not None and done[0] == src and msg.seq == done[1] - 1 and done[3] == mission_type:
+                self._mission_ack(src, done[2], mission_type)   # our ACK was lost: the sender repeats its last item
             return
-        if src != up["src"]:
+        if src != up["src"] or mission_type != up["type"]:
             return
         expected = len(up["items"])
         if msg.seq != expected:
-            self._send(self._mav.mission_request_int_encode(src[0], src[1], expected))  # ask again, in order
+            self._request(src, expected, mission_type)  # ask again, in order
             return
         up["items"].append((msg.command, msg.frame, lat_e7, lon_e7, msg.z, msg.param1, msg.param2, msg.param3,
                             msg.param4))
         up["t_s"], up["retries"] = t_s, 0
         if len(up["items"]) < up["count"]:
-            self._send(self._mav.mission_request_int_encode(src[0], src[1], len(up["items"])))
+            self._request(src, len(up["items"]), mission_type)
             return
         self._upload = None
-        result = self._accept_mission(up["items"])
-        self._last_upload = (src, up["count"], result)
-        self._mission_ack(src, result)
+        result = self._set_fence(up["items"]) if mission_type == _FENCE else self._accept_mission(up["items"])
+        self._last_upload = (src, up["count"], result, mission_type)
+        self._mission_ack(src, result, mission_type)
 
     def _accept_mission(self, items: list[tuple]) -> int:
         """Install an uploaded mission (item 0 = home, not flown) -> MAV_MISSION_RESULT."""
@@ -205,11 +244,11 @@ class MissionProtocol:
             return
         if up["retries"] >= MISSION_MAX_RETRIES:
             self._upload = None
-            self._mission_ack(up["src"], mavlink2.MAV_MISSION_OPERATION_CANCELLED)
+            self._mission_ack(up["src"], mavlink2.MAV_MISSION_OPERATION_CANCELLED, up["type"])
             return
         up["retries"] += 1
         up["t_s"] = t_s
-        self._send(self._mav.mission_request_int_encode(up["src"][0], up["src"][1], len(up["items"])))
+        self._request(up["src"], len(up["items"]), up["type"])
 
 
 # What deg_e7 gives for a float that is no coordinate (inf, 1e30): outside every valid range,
