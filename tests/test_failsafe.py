@@ -307,3 +307,66 @@ def test_max_altitude_fence_guided_action_goes_to_the_return_point_band(client):
     assert c.wait_mode(MODE_GUIDED, 2.0) is not None
     ap = c.mv.autopilot
     assert ap.target_en == pytest.approx(ap.home_en, abs=1.0) and ap.up_dem_m == pytest.approx(40.0)
+
+
+# ---- the fault hooks and the sag-compensated voltage, in memory (no UDP needed) ----
+
+def test_gps_glitch_moves_the_fix_and_the_estimate_by_the_offset():
+    from tests.test_mavlink_vehicle import Gcs
+    g = Gcs(seed=3)
+    g.run(2.0)
+
+    def east_of(kind):
+        m = g.of(kind, g.run(1.0))[-1]
+        e, _, _ = ORIGIN.to_enu(m.lat * 1e-7, m.lon * 1e-7, ORIGIN.alt_m)
+        return e - g.vehicle.position_enu()[0]
+
+    before = east_of("GPS_RAW_INT"), east_of("GLOBAL_POSITION_INT")
+    g.mv.set_gps_glitch(40.0, 0.0)
+    after = east_of("GPS_RAW_INT"), east_of("GLOBAL_POSITION_INT")
+    assert after[0] - before[0] == pytest.approx(40.0, abs=6.0)     # GPS noise: ~1 m
+    assert after[1] - before[1] == pytest.approx(40.0, abs=2.0)
+    assert g.vehicle.nav_error_en_m == (40.0, 0.0)
+    g.mv.set_gps_glitch(0.0, 0.0)
+    assert g.vehicle.nav_error_en_m == (0.0, 0.0)
+    with pytest.raises(Exception, match="finite"):
+        g.mv.set_gps_glitch(float("inf"), 0.0)
+
+
+def test_lost_capacity_lowers_the_charge_and_the_voltage():
+    from cosim.sim.flight.battery import Battery
+    b = Battery(soc=0.8)
+    b.step(5.0, 0.1)
+    v0 = b.voltage_v
+    b.lose_capacity(0.5)
+    b.step(5.0, 0.1)
+    assert b.soc == pytest.approx(0.4, abs=1e-3) and b.voltage_v < v0 - 0.3
+    with pytest.raises(Exception, match="0..1"):
+        b.lose_capacity(1.5)
+
+
+def test_sag_compensated_voltage_source_ignores_a_load_sag():
+    from cosim.sim.flight.battery import Battery
+    from cosim.sim.flight.modes import Mode
+    from cosim.sim.mavlink.failsafe import BATT_LOW, Failsafes
+    from cosim.sim.mavlink.failsafe_params import FailsafeParams
+
+    class Ap:
+        mode = Mode.LOITER
+        home_en = (0.0, 0.0)
+
+        def set_mode(self, m):
+            self.mode = m
+            return True
+
+    def low_after(voltsrc: int) -> int:
+        b = Battery(soc=0.9, internal_resistance_ohm=0.1)
+        b.step(20.0, 0.1)                     # 20 A through 0.1 ohm: 2 V below the resting voltage
+        p = FailsafeParams(BATT_LOW_VOLT=b.voltage_v + 1.0, BATT_LOW_TIMER=1, BATT_FS_VOLTSRC=voltsrc)
+        fs = Failsafes(Ap(), b, p, lambda sev, text: None)
+        for k in range(30):
+            fs.update(0.1 * k, 0.0, 0.0, 50.0)
+        return fs.battery_level
+
+    assert low_after(0) == BATT_LOW           # raw: below the level for > 1 s
+    assert low_after(1) == 0                  # resting: 1 V above it
