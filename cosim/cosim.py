@@ -140,6 +140,10 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
             tlog.close()
     wall_s = time.perf_counter() - wall0
     summary = summarise(scenario, world, mission, link, wall_s)
+    if any(mission.geofence_counts.values()) or mission.fence.vehicle_fence_items:
+        # Only then (a clean run's summary stays as it was): what the command-layer geofence did.
+        summary["geofence"] = {**mission.geofence_counts, "margin_m": mission.config.fence_margin_m,
+                               "vehicle_fence_items": mission.fence.vehicle_fence_items}
     if signing_key is not None:  # only then: an unsigned run's summary stays as it was
         summary["signing"] = {"vehicle_refused": world.mav.refused, "onboard_refused": link.refused,
                               "onboard_other_sources": link.other_sources}

@@ -79,6 +79,7 @@ from cosim.geo import GeoOrigin, great_circle_m
 from cosim.onboard.mavlink import telemetry as tm
 from cosim.onboard.battery_watch import BatteryWatch
 from cosim.onboard.energy import ReserveRule, wind_to_en
+from cosim.onboard.geofence import CommandFence
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
@@ -157,6 +158,9 @@ class MissionConfig:
     # The vehicle's home may lie this far outside the area (as the scenario's own flight.home_en may).
     home_margin_m: float = 2000.0
     command_airspeed: bool = False  # DO_CHANGE_SPEED to airspeed_mps (see the module docstring)
+    # The command-layer geofence (geofence.py): no circle or waypoint sent reaches further than this
+    # outside the area (a loiter of loiter_radius_m centred on the area's edge stays inside).
+    fence_margin_m: float = 100.0
 
 
 @dataclass
@@ -240,6 +244,9 @@ class Mission:
         self._t_progress_s: float | None = None
         self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
         self._speed_pending: list = []
+        self.fence = CommandFence((config.area.width_m, config.area.height_m), config.fence_margin_m)
+        self.geofence_counts = {"clipped": 0, "refused": 0}
+        self._vehicle_fence_seen = None  # the link's FenceDownload the fence was last built from
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -252,6 +259,7 @@ class Mission:
             self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {self.link_timeout_s:g} s "
                                     f"(phase {self.phase})")
             return
+        self._refresh_fence()
         if self.phase == "connect" and self.link.connected:
             self._connect()
         if self.phase == "wait":
@@ -361,6 +369,9 @@ class Mission:
     def _wait_ready(self) -> None:
         """Upload the scan once the vehicle is ready; say what it waits for; give up after ready_timeout_s."""
         reason = self.link.not_ready_for_mission()
+        fence = getattr(self.link, "fence", None)
+        if reason is None and fence is not None and not fence.done:
+            reason = "the vehicle's fence is still downloading"
         if reason is None:
             if not self._home_far():
                 self._upload()
@@ -403,7 +414,8 @@ class Mission:
             self._pending_clear = self.link.clear_mission()
             self.phase = "setup"
             return
-        waypoints = [(*self._latlon(e, n), c.alt_m) for e, n in self.planner.scan_waypoints()]
+        fenced = (self._fenced("waypoint", (e, n), 0.0) for e, n in self.planner.scan_waypoints())
+        waypoints = [(*self._latlon(*en), c.alt_m) for en in fenced if en is not None]
         takeoff = None if self.link.airborne else min(c.takeoff_alt_m, c.alt_m)
         self._pending_upload = self.link.upload_mission(waypoints, takeoff_alt_m=takeoff)
         self._takeoff_alt_m = takeoff
@@ -653,8 +665,11 @@ class Mission:
         decision = self.planner.decide(t)
         self._record_estimates(t)
         if decision is not None and decision.kind == "circle":
-            lat, lon = self._latlon(*decision.center_en)
-            self.link.reposition(lat, lon, self.config.alt_m, radius_m=decision.radius_m or self.config.loiter_radius_m)
+            radius_m = decision.radius_m or self.config.loiter_radius_m
+            center_en = self._fenced("reposition", decision.center_en, radius_m)
+            if center_en is not None:
+                lat, lon = self._latlon(*center_en)
+                self.link.reposition(lat, lon, self.config.alt_m, radius_m=radius_m)
             self.decisions += 1
         elif decision is not None and decision.kind == "done":
             self._snapshot(t, final=True)
@@ -672,6 +687,40 @@ class Mission:
                                     self.config.airspeed_mps, self._wind_en, battery.power_w):
             self._snapshot(t, final=True)
             self._end_search("battery_reserve")
+
+    # ------------------------------------------------------------- geofence
+    def _refresh_fence(self) -> None:
+        """Take the vehicle's fence into the command fence once the link has downloaded it."""
+        download = getattr(self.link, "fence", None)
+        if download is None or download is self._vehicle_fence_seen or not download.done:
+            return
+        self._vehicle_fence_seen = download
+        if download.error is not None:
+            self.failures.append(download.error)
+            self.report(f"{download.error}: holding commands to the search area + {self.config.fence_margin_m:g} m")
+            return
+        origin = self.config.origin
+        self.fence.set_vehicle_fence(download.items, lambda lat, lon: origin.to_enu(lat, lon, origin.alt_m)[:2])
+        self.report(f"the vehicle's fence ({len(download.items)} items) downloaded: commands are held inside it")
+
+    def _fenced(self, command: str, center_en, radius_m: float):
+        """The centre to send for a proposed circle (None: refused); logs and counts what is not sent as proposed."""
+        v = self.fence.check(center_en, radius_m)
+        if v.kind == "ok":
+            return v.center_en
+        self.geofence_counts[v.kind] += 1
+        pe, pn = center_en
+        if v.kind == "clipped":
+            self.report(f"geofence: {command} ({pe:.0f}, {pn:.0f}) r {radius_m:g} m leaves {v.reason}: "
+                        f"sent at ({v.center_en[0]:.0f}, {v.center_en[1]:.0f}) instead")
+        else:
+            self.report(f"geofence: {command} ({pe:.0f}, {pn:.0f}) r {radius_m:g} m leaves {v.reason} and no "
+                        f"circle of that radius fits: not sent")
+        if self.logs is not None:
+            se, sn = ("", "") if v.center_en is None else (f"{v.center_en[0]:.2f}", f"{v.center_en[1]:.2f}")
+            self.logs.geofence_row((f"{self._t_s:.3f}", command, v.kind, f"{pe:.2f}", f"{pn:.2f}", f"{radius_m:g}",
+                                    se, sn, v.reason))
+        return v.center_en
 
     def _end_search(self, reason: str) -> None:
         if self.terminated is None:

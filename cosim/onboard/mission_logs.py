@@ -2,7 +2,9 @@
 
 `track.csv` (the vehicle as it reports itself), `packets.csv` (every frame kept,
 placed where the position filter says the drone was), `estimates.csv` (each new
-estimate of each device), and `flight.tlog` through the link's message hook. A
+estimate of each device), `geofence.csv` (each command the geofence clipped or
+refused; written from the first one on, so a run without one has no such file),
+and `flight.tlog` through the link's message hook. A
 crash or Ctrl-C loses at most the row being written. With flush_rows=False (the
 runs of a batch) rows are buffered and written when the logs close.
 """
@@ -17,6 +19,8 @@ TRACK_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "east_m", "north_m", "up_
 PACKET_COLUMNS = ("t_s", "mac", "rssi_dbm", "seq", "channel", "east_m", "north_m", "up_m")
 ESTIMATE_COLUMNS = ("t_s", "mac", "east_m", "north_m", "n_measurements", "converged")
 REGION_COLUMNS = ("t_s", "mac", "region90_m2", "polygon_en")  # polygon: "e,n e,n ..." counter-clockwise
+GEOFENCE_COLUMNS = ("t_s", "command", "verdict", "proposed_east_m", "proposed_north_m", "radius_m",
+                    "sent_east_m", "sent_north_m", "fence")
 
 
 class _CsvLog:
@@ -49,8 +53,15 @@ class MissionLogs:
         self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows)
         self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows)
         self.regions = _CsvLog(out_dir / "regions.csv", REGION_COLUMNS, flush_rows) if regions else None
+        self._flush_rows = flush_rows
+        self.geofence: _CsvLog | None = None   # opened by the first geofence_row
+
+    def geofence_row(self, values) -> None:
+        if self.geofence is None:
+            self.geofence = _CsvLog(self.out_dir / "geofence.csv", GEOFENCE_COLUMNS, self._flush_rows)
+        self.geofence.row(values)
 
     def close(self) -> None:
-        for log in (self.track, self.packets, self.estimates, self.regions):
+        for log in (self.track, self.packets, self.estimates, self.regions, self.geofence):
             if log is not None:
                 log.close()

@@ -66,6 +66,13 @@ ArduPlane answers an upload it gets while booting with MAV_MISSION_NO_SPACE.
 Texts. A STATUSTEXT longer than 50 characters comes in chunks (MAVLink 2 `id`,
 `chunk_seq`): the link joins them into one `StatusText` event.
 
+The vehicle's fence. Once a SYS_STATUS reports MAV_SYS_STATUS_GEOFENCE present
+(ArduPilot does when a fence is enabled), the link downloads the fence with the
+mission protocol (fence_download.py; `download_fence()` asks again): `fence`
+is the FenceDownload (None: not asked), `fence_items` its items once complete.
+A vehicle without a fence is never asked, so a fence-less flight's bytes stay
+what they were.
+
 Hooks: `add_hook(fn)` calls `fn(direction, raw, t_s)` for every packet both ways
 ('in' / 'out', the raw MAVLink bytes, vehicle time) - e.g. `TlogWriter.record`.
 
@@ -88,6 +95,7 @@ API (all commands return at once with a Pending* object):
            home, last_position, vehicle_time_s, vehicle_clock_known, vehicle_clock_now(),
            seconds_since_heartbeat(), restarts, sent, received, impossible ({MAVLink field: {reason: count}} of telemetry values
            read as None because our aircraft cannot have them, see telemetry.py)
+    download_fence() -> FenceDownload; fence, fence_items
     require_signing(key, unix_clock=time.time): MAVLink 2 signing (cosim.signing); `refused` counts
            what it refused, `other_sources` the messages from others than the vehicle
     RepositionRoute(link, waypoints, ...): a scan flown as successive repositions.
@@ -106,6 +114,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from cosim.errors import UserError
 from cosim.onboard.mavlink import telemetry as tm
 from cosim.signing import enable_signing
+from cosim.onboard.mavlink.fence_download import FENCE, FenceDownload
 from cosim.onboard.mavlink.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
 
 ONBOARD_SYSID = 1
@@ -225,6 +234,7 @@ class Link:
         self._params: dict[str, deque[PendingParam]] = {}
         self._signing = None
         self.other_sources = 0   # messages from other systems/components than the vehicle, ignored
+        self.fence: FenceDownload | None = None   # the vehicle's fence download (None: not asked)
 
     def require_signing(self, key: bytes, unix_clock: Callable[[], float] = time.time, link_id: int = 0) -> None:
         """MAVLink 2 signing (cosim.signing): sign every command; ignore telemetry that is not
@@ -403,7 +413,14 @@ class Link:
             self.home = _home_of(msg)
         elif kind == "GLOBAL_POSITION_INT":
             self.last_position = event
+        elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT") and getattr(msg, "mission_type", 0) == FENCE:
+            if self.fence is not None:
+                self.fence.on_message(msg, now_s)
+            return
         elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
+            if (kind == "SYS_STATUS" and self.fence is None
+                    and msg.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_GEOFENCE):
+                self.download_fence()
             for name, reason in event.impossible:
                 counts = self.impossible.setdefault(name, {})
                 counts[reason] = counts.get(reason, 0) + 1
@@ -509,7 +526,21 @@ class Link:
             f"{pending.name}: vehicle answered MAV_RESULT_{tm.MAV_RESULT_NAMES.get(msg.result, msg.result)}"
         pending._finish(self.vehicle_time_s, error)
 
+    def download_fence(self) -> FenceDownload:
+        """Ask the vehicle for its fence (supersedes a download in flight)."""
+        self.fence = FenceDownload(self._mav, self.send, self._target(), self.clock(), self.retry_interval_s,
+                                   self.max_tries)
+        return self.fence
+
+    @property
+    def fence_items(self) -> list[tuple[int, float, float, float]] | None:
+        """The vehicle's fence items (command, lat_deg, lon_deg, param1), once downloaded; else None."""
+        f = self.fence
+        return list(f.items) if f is not None and f.ok else None
+
     def _service_retries(self, now_s: float) -> None:
+        if self.fence is not None and not self.fence.done:
+            self.fence.service(now_s)
         if self._upload.mission is None and not any(self._commands.values()) and not any(self._params.values()):
             return  # the common tick: nothing awaits an answer
         for queue in self._commands.values():
