@@ -211,6 +211,11 @@ class MavlinkVehicle:
         """An extra terminal-voltage drop of sag_v volts until set to 0 (Battery.set_voltage_sag)."""
         self.vehicle.battery.set_voltage_sag(sag_v)
 
+    def set_fence(self, items: list[tuple]) -> int:
+        """Install a fence as an upload would (items: (command, frame, lat_e7, lon_e7, z, p1..p4),
+        fence.py) -> MAV_MISSION_RESULT; for a scenario or test that starts with a fence set."""
+        return self._missions.set_fence(items)
+
     def send_text(self, severity: int, text: str) -> None:
         """A STATUSTEXT (MAV_SEVERITY_*, at most 50 characters as ArduPilot sends them)."""
         self._send(self._mav.statustext_encode(severity, text[:50].encode("ascii", "replace")))

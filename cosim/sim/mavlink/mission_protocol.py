@@ -108,7 +108,7 @@ class MissionProtocol:
     def _stored(self, mission_type: int) -> list[tuple]:
         return self.fence_items if mission_type == _FENCE else self.items
 
-    def _set_fence(self, items: list[tuple]) -> int:
+    def set_fence(self, items: list[tuple]) -> int:
         """Install fence items -> MAV_MISSION_RESULT (refused: the fence in force stays)."""
         if any(item[0] not in FENCE_COMMANDS for item in items):
             return mavlink2.MAV_MISSION_UNSUPPORTED
@@ -130,7 +130,7 @@ class MissionProtocol:
             elif msg.count == 0:
                 result = mavlink2.MAV_MISSION_ACCEPTED
                 if mission_type == _FENCE:
-                    result = self._set_fence([])
+                    result = self.set_fence([])
                 else:
                     self.items = []
                 self._mission_ack(src, result, mission_type)
@@ -168,7 +168,7 @@ class MissionProtocol:
         elif kind == "MISSION_CLEAR_ALL":
             result = mavlink2.MAV_MISSION_ACCEPTED
             if mission_type in (_FENCE, mavlink2.MAV_MISSION_TYPE_ALL):
-                result = self._set_fence([])
+                result = self.set_fence([])
             if mission_type in (_MISSION, mavlink2.MAV_MISSION_TYPE_ALL):
                 self.items = []
             self._mission_ack(src, result, mission_type)
@@ -214,7 +214,7 @@ class MissionProtocol:
             self._request(src, len(up["items"]), mission_type)
             return
         self._upload = None
-        result = self._set_fence(up["items"]) if mission_type == _FENCE else self._accept_mission(up["items"])
+        result = self.set_fence(up["items"]) if mission_type == _FENCE else self._accept_mission(up["items"])
         self._last_upload = (src, up["count"], result, mission_type)
         self._mission_ack(src, result, mission_type)
 
