@@ -53,6 +53,12 @@ into AUTO or GUIDED (ArduPlane forgets it at each mode change). `cosim search`
 and `cosim hil --mission` set it; `cosim run` does not (the simulated autopilot
 cruises at the scenario's airspeed already, and its runs stay byte-identical).
 
+Geofence (geofence.py, docs/failsafes.md). No circle or scan waypoint is sent outside the
+area grown by `fence_margin_m`, or outside the vehicle's own fence once the link has downloaded
+it (the scan waits for that download): a proposal outside is clipped to the nearest circle
+inside, or refused when none fits; each is reported, logged in geofence.csv and counted
+(`geofence_counts`).
+
 Frames are placed where the position filter says the drone was at each frame's
 own time, then handed to the planner. The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)

@@ -39,6 +39,11 @@ Answers:
 - FILE_TRANSFER_PROTOCOL: answered "file not found" at once (we hold no files),
   so MAVProxy / QGC fall back to the parameter protocol without a timeout.
 
+Failsafes (docs/failsafes.md, failsafe.py): GCS heartbeat, battery, GPS loss and the
+geofence, set by their ArduPlane parameters (served with the autopilot's), the fence uploaded
+with mission_type FENCE; fault hooks for an injector: set_gps_available, set_gps_glitch,
+lose_battery_capacity, set_battery_sag, set_fence. All off by default.
+
 The door (docs/security.md): `require_signing(key)` signs what we send and refuses unsigned,
 wrongly signed and replayed packets; `accept_commands_from([(sysid, compid), ...])` ignores
 everything but HEARTBEAT / RADIO_STATUS from anyone else; `refused` counts both. Input from
