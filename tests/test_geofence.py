@@ -64,7 +64,8 @@ def test_a_circle_larger_than_the_fence_is_refused():
 def test_the_vehicle_polygon_holds_the_whole_circle_with_clearance():
     f = CommandFence((700.0, 600.0), 100.0)
     tri = [(0.0, 0.0), (600.0, 0.0), (0.0, 600.0)]
-    f.set_vehicle_fence([(POLYGON_INCLUSION, n, e, 3) for e, n in tri], lambda lat, lon: (lon, lat))
+    f.set_vehicle_fence([(POLYGON_INCLUSION, n / 1e3, e / 1e3, 3) for e, n in tri],
+                        lambda lat, lon: (lon * 1e3, lat * 1e3))     # "degrees" of 1 km: a plain map
     v = f.check((500.0, 500.0), 60.0)                # beyond the hypotenuse
     assert v.kind == "clipped" and "inclusion polygon" in v.reason
     e, n = v.center_en
@@ -163,3 +164,14 @@ def test_the_vehicle_fence_is_downloaded_and_every_command_stays_inside_it(tmp_p
         assert k + r - 0.02 <= e <= 380.0 - r - k + 0.02, (e, n, r)   # 0.02 m: 1e-7 degree rounding
     for e, n in waypoints:
         assert -0.02 <= e <= 380.0 - k + 0.02, (e, n)
+
+
+def test_hostile_fence_items_from_the_link_are_ignored_not_trusted():
+    f = CommandFence((700.0, 600.0), 100.0)
+    nan = float("nan")
+    f.set_vehicle_fence([(POLYGON_INCLUSION, 200.0, 0.0, 3), (POLYGON_INCLUSION, 0.0, 0.0, 3),
+                         (POLYGON_INCLUSION, 0.0, 1.0, 3), (5003, 0.0, 0.0, nan), (5003, nan, 0.0, 50.0),
+                         (POLYGON_INCLUSION, 0.0, 0.0, nan)], lambda lat, lon: (lon, lat))
+    assert f.inclusion_polygons == () and f.inclusion_circles == ()
+    assert f.check((350.0, 300.0), 60.0).kind == "ok"
+    assert f.check((nan, 300.0), 60.0).kind == "refused"

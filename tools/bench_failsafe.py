@@ -8,7 +8,11 @@
    capacity, the fence with every FENCE_TYPE and a 64-vertex inclusion polygon): real-time
    factors, the ratio of each to the bare vehicle, and the time inside Failsafes.update per
    check (10 Hz).
-2. geofence: CommandFence.check per proposal, inside and outside (clipped by bisection), with
+2. latency (lock-stepped, deterministic): how long after its cause each failsafe fires, on the
+   vehicle clock, against what its parameters ask: heartbeat loss (FS_SHORT_TIMEOUT 2 s,
+   FS_LONG_TIMEOUT 20 s), critical voltage held BATT_LOW_TIMER 3 s, GPS loss with
+   FS_LONG_TIMEOUT 10 s, and how far past a polygon edge the fence catches the aircraft.
+3. geofence: CommandFence.check per proposal, inside and outside (clipped by bisection), with
    the area only and with a 64-vertex vehicle polygon.
 Fastest of --repeats interleaved runs (the machine is shared). Wall time is
 time.perf_counter (benchmarks only; never in logic).
@@ -105,12 +109,82 @@ def bench_vehicle(sim_seconds: float, repeats: int) -> dict:
     return out
 
 
+def _served(**params):
+    """Vehicle + endpoint + a GCS peer (sysid 255) on a memory pipe; params set by ArduPlane name."""
+    from cosim.onboard.mavlink.transport import memory_pipe
+
+    vehicle = Vehicle(ORIGIN, (200.0, 200.0, 80.0, 90.0), seed=2)
+    mine, theirs = memory_pipe(lambda: vehicle.t_s)
+    mv = MavlinkVehicle(vehicle, theirs, np.random.default_rng(2))
+    gcs = mavlink2.MAVLink(mine, srcSystem=255, srcComponent=190)
+    for name, value in params.items():
+        mv.failsafe_params.set(name, value)
+    return vehicle, mv, gcs, mine
+
+
+def _run_until(vehicle, mv, gcs, end, text: str, limit_s: float, heartbeat: bool) -> float | None:
+    """Step until a failsafe event containing `text`; its vehicle time, None past limit_s."""
+    t_hb = -1.0
+    while vehicle.t_s < limit_s:
+        vehicle.step(2)
+        if heartbeat and vehicle.t_s - t_hb >= 1.0:
+            gcs.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            t_hb = vehicle.t_s
+        mv.tick()
+        end.read()
+        for t, said in mv.failsafes.events:
+            if text in said:
+                return t
+    return None
+
+
+def bench_latency() -> dict:
+    out = {}
+    vehicle, mv, gcs, end = _served(FS_GCS_ENABL=1, FS_SHORT_ACTN=1, FS_SHORT_TIMEOUT=2, FS_LONG_ACTN=1,
+                                    FS_LONG_TIMEOUT=20)
+    _run_until(vehicle, mv, gcs, end, "never", 10.0, heartbeat=True)
+    heard = mv.failsafes.last_heartbeat_s    # the vehicle time the last heartbeat arrived
+    t_short = _run_until(vehicle, mv, gcs, end, "GCS Short Failsafe", 60.0, heartbeat=False)
+    t_long = _run_until(vehicle, mv, gcs, end, "GCS Failsafe On", 60.0, heartbeat=False)
+    out["heartbeat"] = {"short_timeout_s": 2.0, "short_after_s": round(t_short - heard, 3),
+                        "long_timeout_s": 20.0, "long_after_s": round(t_long - heard, 3),
+                        "mode_after_long": int(mv.autopilot.mode)}
+    vehicle, mv, gcs, end = _served(BATT_CRT_VOLT=10.6, BATT_LOW_TIMER=3, BATT_FS_CRT_ACT=1)
+    _run_until(vehicle, mv, gcs, end, "never", 5.0, heartbeat=True)
+    mv.set_battery_sag(2.0)
+    t0 = vehicle.t_s
+    t = _run_until(vehicle, mv, gcs, end, "Battery 1 is critical", 30.0, heartbeat=True)
+    out["battery_critical_voltage"] = {"timer_s": 3.0, "after_s": round(t - t0, 3), "mode": int(mv.autopilot.mode)}
+    vehicle, mv, gcs, end = _served(FS_LONG_ACTN=1, FS_LONG_TIMEOUT=10)
+    _run_until(vehicle, mv, gcs, end, "never", 5.0, heartbeat=True)
+    mv.set_gps_available(False)
+    t0 = vehicle.t_s
+    t = _run_until(vehicle, mv, gcs, end, "GPS Failsafe On", 40.0, heartbeat=True)
+    err = math.hypot(*vehicle.nav_error_en_m)
+    out["gps_loss"] = {"timeout_s": 10.0, "after_s": round(t - t0, 3), "mode": int(mv.autopilot.mode),
+                       "dead_reckoning_error_m_at_action": round(err, 2)}
+    vehicle, mv, gcs, end = _served(FENCE_ENABLE=1, FENCE_TYPE=4, FENCE_ACTION=1)
+    edge_e = 400.0
+    items = []
+    for e, n in ((-1000.0, -1000.0), (edge_e, -1000.0), (edge_e, 1000.0), (-1000.0, 1000.0)):
+        lat, lon, _ = ORIGIN.to_geodetic(e, n, 0.0)
+        items.append((mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, mavlink2.MAV_FRAME_GLOBAL,
+                      int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, 4.0, 0.0, 0.0, 0.0))
+    mv.set_fence(items)
+    mv.autopilot.guided((1500.0, 200.0), 60.0)
+    t = _run_until(vehicle, mv, gcs, end, "Polygon fence breached", 200.0, heartbeat=True)
+    out["polygon_fence"] = {"breach_past_edge_m": round(vehicle.position_enu()[0] - edge_e, 2),
+                            "at_t_s": round(t, 2), "mode": int(mv.autopilot.mode)}
+    return out
+
+
 def bench_geofence(n: int = 2000) -> dict:
     rng = np.random.default_rng(1)
     area = CommandFence((700.0, 600.0), 100.0)
     vehicle = CommandFence((700.0, 600.0), 100.0)
-    vehicle.set_vehicle_fence([(POLYGON_INCLUSION, n_, e, N_VERTICES) for e, n_ in _polygon_en(500.0)],
-                              lambda lat, lon: (lon, lat))
+    vehicle.set_vehicle_fence([(POLYGON_INCLUSION, n_ / 1e3, e / 1e3, N_VERTICES) for e, n_ in _polygon_en(500.0)],
+                              lambda lat, lon: (lon * 1e3, lat * 1e3))   # "degrees" of 1 km: a plain map
+    assert len(vehicle.inclusion_polygons) == 1
     out = {}
     for fname, fence in (("area_only", area), ("area_and_64_vertex_polygon", vehicle)):
         for where, lo, hi in (("inside", 150.0, 450.0), ("outside", 900.0, 1500.0)):
@@ -129,7 +203,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     out = {"machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
-           "vehicle": bench_vehicle(args.sim_seconds, args.repeats), "geofence": bench_geofence()}
+           "vehicle": bench_vehicle(args.sim_seconds, args.repeats), "latency": bench_latency(),
+           "geofence": bench_geofence()}
     print(json.dumps(out, indent=1))
 
 

@@ -94,18 +94,26 @@ class CommandFence:
         """The vehicle's fence items [(command, lat_deg, lon_deg, param1), ...]; to_en(lat, lon) -> (e, n).
         Polygons are runs of vertices with the same command (param1 = their count)."""
         inc_p, exc_p, inc_c, exc_c = [], [], [], []
+
+        def point(lat, lon):
+            """ENU of a valid location, else None (the items come from outside: never trust them)."""
+            if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0):
+                return None
+            e, n = to_en(lat, lon)
+            return (e, n) if math.isfinite(e) and math.isfinite(n) else None
+
         i = 0
         while i < len(items):
             cmd, lat, lon, p1 = items[i]
             if cmd in (POLYGON_INCLUSION, POLYGON_EXCLUSION):
                 count = int(p1) if math.isfinite(p1) and p1 >= 3 else 0
-                verts = tuple(to_en(la, lo) for _, la, lo, _ in items[i:i + count])
-                if count and len(verts) == count:
+                verts = tuple(point(la, lo) for _, la, lo, _ in items[i:i + count])
+                if count and len(verts) == count and None not in verts:
                     (inc_p if cmd == POLYGON_INCLUSION else exc_p).append(verts)
                 i += max(count, 1)
                 continue
-            if cmd in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION) and math.isfinite(p1) and p1 > 0:
-                e, n = to_en(lat, lon)
+            if cmd in (CIRCLE_INCLUSION, CIRCLE_EXCLUSION) and math.isfinite(p1) and p1 > 0 and point(lat, lon):
+                e, n = point(lat, lon)
                 (inc_c if cmd == CIRCLE_INCLUSION else exc_c).append((e, n, float(p1)))
             i += 1
         self.inclusion_polygons, self.exclusion_polygons = tuple(inc_p), tuple(exc_p)
@@ -137,6 +145,8 @@ class CommandFence:
         """The circle to send for a proposed one (see the module docstring)."""
         c = (float(center_en[0]), float(center_en[1]))
         r = abs(float(radius_m))
+        if not (math.isfinite(c[0]) and math.isfinite(c[1]) and math.isfinite(r)):
+            return FenceVerdict("refused", None, r, "a proposal that is not a finite circle")
         reason = self.why_not(c, r)
         if not reason:
             return FenceVerdict("ok", c, r, "")

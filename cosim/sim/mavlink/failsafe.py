@@ -117,6 +117,11 @@ class Failsafes:
         return self._gcs != _NONE or self.battery_level != BATT_OK or self._gps_fs
 
     @property
+    def last_heartbeat_s(self) -> float | None:
+        """Vehicle time the last GCS / companion HEARTBEAT arrived (None: none yet)."""
+        return self._last_heartbeat_s
+
+    @property
     def gps_lost_s(self) -> float | None:
         """When the fix was lost (None: it is not)."""
         return self._gps_lost_s
