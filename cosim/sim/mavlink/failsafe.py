@@ -113,8 +113,9 @@ class Failsafes:
     # ------------------------------------------------------------ status
     @property
     def critical(self) -> bool:
-        """ArduPlane's any_failsafe_triggered(): HEARTBEAT system_status CRITICAL."""
-        return self._gcs != _NONE or self.battery_level != BATT_OK or self._gps_fs
+        """ArduPlane's any_failsafe_triggered() (GCS / RC or battery; not the GPS, not the fence):
+        HEARTBEAT system_status CRITICAL."""
+        return self._gcs != _NONE or self.battery_level != BATT_OK
 
     @property
     def last_heartbeat_s(self) -> float | None:
