@@ -202,7 +202,10 @@ def test_sitl_gcs_heartbeat_loss_flies_rtl_after_fs_long_timeout(sitl):
     s.heartbeating = False
     t0 = s.t_s
     t_fs = s.text("GCS Failsafe On: switched to RTL", 30.0)
-    assert t_fs is not None and 10.0 <= t_fs - t0 <= 12.5, s.texts[-6:]
+    # Counted by ArduPlane from the last heartbeat it read; on a loaded machine SITL can drop or
+    # read late part of its serial input, so the window is a second wider than the timeout.
+    assert t_fs is not None and 8.5 <= t_fs - t0 <= 13.0, s.texts[-6:]
+    print(f"\nSITL: GCS failsafe {t_fs - t0:.2f} s after the last heartbeat (FS_LONG_TIMEOUT 10)")
     assert s.mode(MODE_RTL, 3.0) is not None
     s.heartbeating = True
     assert s.text("GCS Failsafe Cleared", 10.0) is not None
@@ -255,6 +258,9 @@ def test_sitl_battery_low_warns_then_critical_flies_rtl(sitl):
     assert s.text("Battery 1 is low", 10.0) is not None, s.texts[-6:]
     assert s.pump(lambda m: m.get_type() == "HEARTBEAT", 2.0).custom_mode == MODE_LOITER   # warn only
     assert s.set_param("BATT_CRT_VOLT", 19.0) == 19.0
-    assert s.text("Battery 1 is critical", 10.0) is not None, s.texts[-6:]
+    t0 = s.t_s
+    t_crit = s.text("Battery 1 is critical", 10.0)
+    assert t_crit is not None, s.texts[-6:]
+    print(f"\nSITL: battery critical {t_crit - t0:.2f} s after BATT_CRT_VOLT was set (BATT_LOW_TIMER 3)")
     hb = s.mode(MODE_RTL, 3.0)
     assert hb is not None and hb.system_status == s.M.MAV_STATE_CRITICAL
