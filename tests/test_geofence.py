@@ -175,3 +175,79 @@ def test_hostile_fence_items_from_the_link_are_ignored_not_trusted():
     assert f.inclusion_polygons == () and f.inclusion_circles == ()
     assert f.check((350.0, 300.0), 60.0).kind == "ok"
     assert f.check((nan, 300.0), 60.0).kind == "refused"
+
+
+# ---- properties over generated fences and proposals (hypothesis, derandomized) ----
+
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+
+PROPS = settings(max_examples=300, deadline=None, derandomize=True, database=None,
+                 suppress_health_check=[HealthCheck.too_slow])
+coord = st.floats(-3000.0, 3000.0, allow_nan=False)
+
+
+@PROPS
+@given(st.lists(st.tuples(st.floats(-500.0, 1200.0), st.floats(-500.0, 1100.0)), min_size=3, max_size=12),
+       st.tuples(coord, coord), st.floats(0.0, 400.0))
+def test_whatever_is_sent_is_inside_every_fence(vertices, proposal, radius_m):
+    f = CommandFence((700.0, 600.0), 100.0)
+    f.set_vehicle_fence([(POLYGON_INCLUSION, n / 1e3, e / 1e3, len(vertices)) for e, n in vertices],
+                        lambda lat, lon: (lon * 1e3, lat * 1e3))
+    v = f.check(proposal, radius_m)
+    assert v.kind in ("ok", "clipped", "refused")
+    if v.kind == "refused":
+        assert v.center_en is None
+    else:
+        assert f.why_not(v.center_en, radius_m) == ""          # never a circle outside
+    if v.kind == "ok":
+        assert v.center_en == proposal
+
+
+@settings(PROPS, max_examples=60)     # each one flies the vehicle 0.15 s
+@given(st.lists(st.tuples(st.sampled_from([5000, 5001, 5002, 5003, 5004, 16, 0]), st.integers(-2**31, 2**31 - 1),
+                          st.integers(-2**31, 2**31 - 1), st.floats(width=32)),
+                max_size=8))
+def test_any_fence_upload_is_answered_never_a_traceback(items):
+    from tests.test_mavlink_vehicle import Gcs
+    g = _GCS.setdefault("g", Gcs(seed=2))
+    g.mav.mission_count_send(1, 1, len(items), mavlink2.MAV_MISSION_TYPE_FENCE)
+    for seq, (cmd, x, y, p1) in enumerate(items):
+        g.mav.mission_item_int_send(1, 1, seq, mavlink2.MAV_FRAME_GLOBAL, cmd, 0, 1, p1, 0, 0, 0, x, y, 0.0,
+                                    mavlink2.MAV_MISSION_TYPE_FENCE)
+    g.run(0.05)
+    g.mv.failsafe_params.set("FENCE_ENABLE", 1)
+    g.run(0.1)                                              # the fence check runs on whatever was kept
+    assert g.of("MISSION_ACK", [m for _, m in g.log[-50:]])   # uploads are answered
+
+
+_GCS: dict = {}
+
+
+@settings(PROPS, max_examples=150)
+@given(st.integers(0, 300), st.lists(st.tuples(st.integers(0, 12), st.sampled_from([5000, 5001, 5003, 16]),
+                                               st.integers(-2**31, 2**31 - 1), st.floats(width=32)), max_size=10))
+def test_the_onboard_fence_download_takes_any_answer(count, items):
+    from cosim.onboard.mavlink.link import Link
+    from cosim.onboard.mavlink.transport import memory_pipe
+
+    clock = {"t": 0.0}
+    mine, theirs = memory_pipe(lambda: clock["t"])
+    link = Link(mine)
+    vehicle = mavlink2.MAVLink(theirs, srcSystem=1, srcComponent=1)
+    vehicle.heartbeat_send(mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 129, 12, 4)
+    vehicle.sys_status_send(mavlink2.MAV_SYS_STATUS_GEOFENCE, 0, 0, 200, 12000, 100, 90, 0, 0, 0, 0, 0, 0)
+    link.poll()
+    assert link.fence is not None                          # asked once the vehicle reports a fence
+    vehicle.mission_count_send(1, 191, count, mavlink2.MAV_MISSION_TYPE_FENCE)
+    for seq, cmd, xy, p1 in items:
+        vehicle.mission_item_int_send(1, 191, seq, 0, cmd, 0, 1, p1, 0, 0, 0, xy, xy, 0.0,
+                                      mavlink2.MAV_MISSION_TYPE_FENCE)
+    for k in range(8):
+        clock["t"] = 1.1 * k
+        link.poll()
+    f = CommandFence((700.0, 600.0), 100.0)
+    from cosim.geo import GeoOrigin
+    o = GeoOrigin(46.5, 6.6, 400.0)
+    f.set_vehicle_fence(link.fence.items, lambda lat, lon: o.to_enu(lat, lon, o.alt_m)[:2])
+    v = f.check((350.0, 300.0), 60.0)
+    assert v.kind == "refused" or f.why_not(v.center_en, 60.0) == ""
