@@ -369,7 +369,8 @@ class MavlinkVehicle:
                 | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED)
         if mode != 0:  # not MANUAL: ArduPlane adds GUIDED_ENABLED for its navigating modes
             base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
-        # ArduPlane reports CRITICAL while a failsafe is active; ours is the flat battery.
+        # ArduPlane reports CRITICAL while a failsafe is active (GCS, battery), and so do we, as
+        # for a flat battery.
         critical = getattr(self.vehicle.battery, "empty", False) or self.failsafes.critical
         state = mavlink2.MAV_STATE_CRITICAL if critical else mavlink2.MAV_STATE_ACTIVE
         self._send(self._mav.heartbeat_encode(mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
