@@ -22,7 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.errors import UserError
+from cosim.exports import write_exports, write_site
 from cosim.frames import Frame
+from cosim.onboard.ground_report import GroundReport
+from cosim.onboard.live_maps import PosteriorMaps
 from cosim.onboard.mavlink.link import ONBOARD_COMPID, ONBOARD_SYSID, Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
@@ -38,6 +42,7 @@ from cosim.world import World
 AIRFRAME_STEPS_PER_TICK = 12  # 12 / 120 Hz = one 10 Hz MAVLink tick
 HEAR_PERIOD_S = 0.5  # the simulated sniffer hands over what it heard at this pace
 ERROR_STEP_S = 10.0
+GCS_REPORTS = ("off", "text", "marker")  # marker: the text lines and an ADSB_VEHICLE marker per device
 
 
 class WorldFrames:
@@ -98,15 +103,22 @@ def error_vs_time(history, mac: str, true_en, area_m, t_end_s: float, step_s: fl
 
 
 def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots: bool = True,
-                signing_key: bytes | None = None) -> dict:
+                signing_key: bytes | None = None, *, gcs_report: str = "off", heatmaps: bool = False,
+                pace: float | None = None) -> dict:
     """Fly one closed-loop mission; write the run folder; return summary.json's content.
 
     full_logs=False (a batch's runs): no flight.tlog, and the CSV logs are buffered.
     signing_key: sign the link both ways (cosim.signing; the vehicle then takes commands only
-    from the onboard computer); None (default): unsigned, the run byte for byte as before."""
+    from the onboard computer); None (default): unsigned, the run byte for byte as before.
+    gcs_report: "text" | "marker" sends the estimates to the ground station over the link
+    (cosim.onboard.ground_report; they are in flight.tlog); "off" (default) keeps the run as before.
+    heatmaps: write heatmaps.jsonl for the live page (cosim.onboard.live_maps). pace: at most this
+    many simulated seconds per wall second (someone watches the live page); None: flat out."""
     wall0 = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    write_site(out_dir, scenario.area.origin, (scenario.area.width_m, scenario.area.height_m),
+               scenario.planner.method)
     world = World(scenario)
     vehicle = world.vehicle
     vehicle_end, onboard_end = memory_pipe(clock=lambda: vehicle.t_s)
@@ -124,8 +136,10 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
     # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
     # the summary is what it needs, and a write per row costs a batch ~3 % of its time.
     logs = MissionLogs(out_dir, flush_rows=full_logs, regions=scenario.planner.method == "bayes")
-    mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
-                      np.random.default_rng(world.onboard_seed))
+    config = mission_config(scenario)
+    observers = ground_observers(link, config, out_dir, gcs_report, heatmaps)
+    mission = Mission(link, WorldFrames(world), config, logs, np.random.default_rng(world.onboard_seed),
+                      observers=observers)
     limit_s = time_limit_s(scenario)
     mav = world.mav
     try:
@@ -134,10 +148,14 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
             world.record_position()
             mav.tick()
             mission.tick()
+            if pace is not None and (ahead_s := vehicle.t_s / pace - (time.perf_counter() - wall0)) > 0:
+                time.sleep(ahead_s)
     finally:
         logs.close()
         if tlog is not None:
             tlog.close()
+        for o in observers:
+            getattr(o, "close", lambda: None)()
     wall_s = time.perf_counter() - wall0
     summary = summarise(scenario, world, mission, link, wall_s)
     if signing_key is not None:  # only then: an unsigned run's summary stays as it was
@@ -145,11 +163,24 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
                               "onboard_other_sources": link.other_sources}
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     _write_snapshots(out_dir, mission)
+    write_exports(out_dir)
     if plots:
         from cosim.report import plot_run
 
         plot_run(out_dir)
     return summary
+
+
+def ground_observers(link: Link, config: MissionConfig, out_dir: Path, gcs_report: str, heatmaps: bool) -> list:
+    """The mission's observers: the ground station's estimate messages, the live page's heat maps."""
+    observers = []
+    if gcs_report not in GCS_REPORTS:
+        raise UserError(f"--gcs-report {gcs_report!r}: expected one of {', '.join(GCS_REPORTS)}")
+    if gcs_report != "off":
+        observers.append(GroundReport(link.send, config.origin, markers=gcs_report == "marker"))
+    if heatmaps:
+        observers.append(PosteriorMaps(Path(out_dir) / "heatmaps.jsonl", config.area))
+    return observers
 
 
 def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wall_s: float) -> dict:

@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from cosim.app.live import live_arguments
 from cosim.errors import UserError
 from cosim.scenario import load_scenario
 
@@ -52,6 +53,34 @@ def run_arguments(p) -> None:
     p.add_argument("--out", help="run folder (default runs/NAME-seedN)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     _signing_arg(p, "the in-memory link is signed both ways")
+    _gcs_arg(p, "off")
+    live_arguments(p)
+    p.add_argument("--pace", type=float, default=None, metavar="X",
+                   help="fly at most X simulated seconds per wall second (to watch --live; default: flat out)")
+
+
+def _gcs_arg(p, default: str) -> None:
+    p.add_argument("--gcs-report", choices=("off", "text", "marker"), default=default,
+                   help="send each device's estimate to the ground station over MAVLink: text (STATUSTEXT lines), "
+                        f"marker (also an ADSB_VEHICLE marker per device; docs/ground.md) or off (default {default})")
+
+
+def _start_live(args, out: Path):
+    """The live page's server on the run folder, or None without --live."""
+    if args.live is None:
+        return None
+    from cosim.app.live import LiveServer, address
+
+    server = LiveServer(out, address(args.live), args.tiles).start()
+    print(f"cosim {args.command}: live map on {server.url}", file=sys.stderr, flush=True)
+    return server
+
+
+def _keep_serving(server, args, out: Path) -> None:
+    if server is not None:
+        from cosim.app.live import serve_until_interrupted
+
+        serve_until_interrupted(server, f"cosim {args.command}: run finished, still serving its page")
 
 
 def run_main(args) -> int:
@@ -60,12 +89,23 @@ def run_main(args) -> int:
     scenario = _load(args)
     key = _signing_key(args)
     out = _out_dir(args, scenario)
-    summary = run_mission(scenario, out, plots=not args.no_plots, signing_key=key)
+    if args.pace is not None and not args.pace > 0:
+        raise UserError(f"--pace {args.pace}: must be > 0")
+    out.mkdir(parents=True, exist_ok=True)
+    server = _start_live(args, out)
+    try:
+        summary = run_mission(scenario, out, plots=not args.no_plots, signing_key=key, gcs_report=args.gcs_report,
+                              heatmaps=server is not None, pace=args.pace)
+    except BaseException:
+        if server is not None:
+            server.stop()
+        raise
     dev = summary["devices"][0]
     err = "no estimate" if dev["error_m"] is None else f"error {dev['error_m']:.1f} m"
     print(f"{scenario.name} seed {scenario.seed}: {summary['terminated']} after {summary['search_time_s'] / 60:.1f} min, "
           f"{err} from {dev['n_frames']} frames; {summary['energy']['remaining_pct']:.0f} % battery left; "
-          f"{summary['realtime_factor']}x real time -> {out}")
+          f"{summary['realtime_factor']}x real time -> {out}", flush=True)
+    _keep_serving(server, args, out)
     return 0
 
 
@@ -149,6 +189,7 @@ def vehicle_main(args) -> int:
     key = _signing_key(args)
     sources = _sources(args.accept_from)
     world = World(scenario)
+    world.mav.route_broadcasts = True  # a companion's STATUSTEXT / ADSB_VEHICLE reach the ground station
     if key is not None:
         world.mav.require_signing(key, unix_clock=time.time)  # a real link: real timestamps, as MAVProxy's
     if sources:
@@ -176,6 +217,8 @@ def search_arguments(p) -> None:
                         "SITL) and then to wait for the vehicle's HEARTBEAT (default 60)")
     p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
     _signing_arg(p, "sign every command, ignore telemetry not signed with the key")
+    _gcs_arg(p, "text")
+    live_arguments(p)
 
 
 def search_main(args) -> int:
@@ -189,9 +232,36 @@ def search_main(args) -> int:
         path = rest
     scenario = load_scenario(path, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
-    summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
-                         signing_key=_signing_key(args))
+    key = _signing_key(args)
+    out.mkdir(parents=True, exist_ok=True)
+    server = _start_live(args, out)
+    try:
+        summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
+                             signing_key=key, gcs_report=args.gcs_report, heatmaps=server is not None)
+    except BaseException:
+        if server is not None:
+            server.stop()
+        raise
     if summary["terminated"] == "home_far":  # the vehicle and the scenario are not at one place: the user's to fix
         raise UserError(f"{summary['failures'][-1]} ({out / 'summary.json'} written)")
-    print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))
+    print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}), flush=True)
+    _keep_serving(server, args, out)
+    return 0
+
+
+# ------------------------------------------------------------------- export
+def export_arguments(p) -> None:
+    from cosim.exports import FORMATS
+
+    p.add_argument("run_dir", metavar="DIR", help="a run folder (cosim run / search / replay)")
+    p.add_argument("--format", required=True, choices=FORMATS,
+                   help="geojson (estimates and 90 %% regions), kml (track, estimates, regions), gpx (waypoints, "
+                        "region routes, track) or pcap (the frames kept, as a radiotap capture)")
+    p.add_argument("--out", default=None, help="output file (default: in DIR)")
+
+
+def export_main(args) -> int:
+    from cosim.exports import export
+
+    print(export(Path(args.run_dir), args.format, args.out))
     return 0

@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cosim import error_vs_time, mission_config
+from cosim.cosim import error_vs_time, ground_observers, mission_config
+from cosim.exports import write_exports, write_site
+from cosim.onboard.locate.bayes_planner import BayesPlanner
 from cosim.errors import UserError
 from cosim.onboard.radio.frame_sources import LiveFrames, ReplayFrames
 from cosim.frames import Frame
@@ -143,17 +145,20 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
 
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
-               signing_key: bytes | None = None) -> dict:
+               signing_key: bytes | None = None, gcs_report: str = "text", heatmaps: bool = False) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
     then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
     progress and failures as they happen (default: printed to stderr). signing_key: sign the
     link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
+    gcs_report: the estimates to the ground station (cosim.onboard.ground_report; "off", "text",
+    "marker"). heatmaps: heatmaps.jsonl for the live page.
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    write_site(out_dir, scenario.area.origin, (scenario.area.width_m, scenario.area.height_m), scenario.planner.method)
     say(f"connecting to {connect}")
     transport = open_url(connect, connect_timeout_s=connect_timeout_s, report=say)
     link = Link(transport)
@@ -161,13 +166,15 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.require_signing(signing_key)
     tlog = TlogWriter(out_dir / "flight.tlog")
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir)
+    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes")
     wall0 = time.monotonic()
+    config = search_config(scenario)
+    observers = ground_observers(link, config, out_dir, gcs_report, heatmaps)
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
-        mission = Mission(link, frames, search_config(scenario), logs,
-                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]), report=say)
+        mission = Mission(link, frames, config, logs, np.random.default_rng(seed_streams(scenario.seed)["onboard"]),
+                          report=say, observers=observers)
         while not mission.finished:
             mission.tick()
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
@@ -179,6 +186,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         logs.close()
         tlog.close()
         transport.close()
+        for o in observers:
+            getattr(o, "close", lambda: None)()
     truth = None
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
@@ -198,5 +207,10 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         summary["signing"] = {"refused": link.refused, "other_sources": link.other_sources}
     if truth is not None:
         summary["error_vs_time"] = evt  # [mission time s, error m] of the first device
+    if isinstance(mission.planner, BayesPlanner):
+        for d in summary["devices"]:
+            est = mission.planner.estimates.get(d["mac"])
+            d["region90_m2"] = None if est is None or est.region_m2 is None else round(est.region_m2, 1)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_exports(out_dir)
     return summary

@@ -177,8 +177,9 @@ class Mission:
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
                  rng: np.random.Generator, report: Callable[[str], None] | None = None,
-                 link_timeout_s: float = LINK_TIMEOUT_S):
+                 link_timeout_s: float = LINK_TIMEOUT_S, observers: tuple = ()):
         self.link = link
+        self.observers = observers  # on_tick(mission) after each tick: ground_report.py, live_maps.py
         self.link_timeout_s = link_timeout_s  # no HEARTBEAT this long (link clock): link_lost
         self.report = report if report is not None else _quiet
         self.frames = frames
@@ -276,6 +277,8 @@ class Mission:
             self._check_speed()
         if not self.finished and self.phase != "connect":
             self._progress()
+        for observer in self.observers:
+            observer.on_tick(self)
 
     # ------------------------------------------------------------- telemetry
     def _on_event(self, ev) -> None:

@@ -378,12 +378,14 @@ class BayesPlanner(Planner):
         """Position posterior density (1/m^2) at grid (m, 2), and 1 where it lies in the 90 % region."""
         if mac not in self._devices:
             raise UserError(f"no measurements from device {mac!r}; known: {sorted(self._devices)}")
-        v = self.view(mac)
-        from scipy import ndimage
+        return _view_maps(self.view(mac), grid)
 
-        lp = ndimage.map_coordinates(v.log_post, v.grid.index_coords(grid), order=3, mode="nearest")
-        w = np.exp(lp - v.log_norm)  # fine-cell weight
-        return w / v.fine_cell_m**2, (w >= v.region90.cutoff).astype(float)
+    def estimate_maps(self, mac: str, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """posterior_maps of the posterior the current estimate was read from, None before one. It only
+        reads: `view` would evaluate the posterior now, and its cache would then change what the planner
+        computes later (the live page's maps must not change the mission)."""
+        v = self.estimate_posterior(mac)
+        return None if v is None else _view_maps(v, grid)
 
     def estimate_posterior(self, mac: str) -> PosteriorView | None:
         """The posterior the current estimate of `mac` (and its region) was read from."""
@@ -411,3 +413,12 @@ class BayesPlanner(Planner):
                     moved += 1
                 self._store_measurement(mac, t, rssi, e, n, up)
         return moved
+
+
+def _view_maps(v: PosteriorView, grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Density (1/m^2) of posterior view v at grid (m, 2) east, north m, and 1 inside its 90 % region."""
+    from scipy import ndimage
+
+    lp = ndimage.map_coordinates(v.log_post, v.grid.index_coords(grid), order=3, mode="nearest")
+    w = np.exp(lp - v.log_norm)  # fine-cell weight
+    return w / v.fine_cell_m**2, (w >= v.region90.cutoff).astype(float)

@@ -63,3 +63,28 @@ class TlogWriter:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _packet_length(buf: bytes, i: int) -> int | None:
+    """Bytes of the MAVLink packet starting at buf[i] (v1 0xFE, v2 0xFD incl. its signature), or None."""
+    if i >= len(buf):
+        return None
+    if buf[i] == 0xFE and i + 1 < len(buf):
+        return 6 + buf[i + 1] + 2
+    if buf[i] == 0xFD and i + 2 < len(buf):
+        return 10 + buf[i + 1] + 2 + (13 if buf[i + 2] & 0x01 else 0)
+    return None
+
+
+def read_tlog(path: str | Path) -> list[tuple[int, bytes]]:
+    """The records of a .tlog: (microseconds since the UNIX epoch, raw packet), in file order.
+    Reading stops at the first record that is not a MAVLink packet (a truncated or foreign tail)."""
+    buf = Path(path).read_bytes()
+    out, i = [], 0
+    while i + 8 < len(buf):
+        n = _packet_length(buf, i + 8)
+        if n is None or i + 8 + n > len(buf):
+            break
+        out.append((_STAMP.unpack_from(buf, i)[0], buf[i + 8:i + 8 + n]))
+        i += 8 + n
+    return out

@@ -67,6 +67,7 @@ from cosim.sim.mavlink.param_protocol import ParamProtocol
 
 SYSID = 1
 COMPID = 1
+ROUTED = ("STATUSTEXT", "ADSB_VEHICLE")  # what a companion says to the ground station (route_broadcasts)
 HEARTBEAT_PERIOD_S = 1.0
 LOG_EPOCH_S = 1_704_067_200.0  # SYSTEM_TIME's UNIX time = this + simulated time (deterministic)
 
@@ -162,6 +163,11 @@ class MavlinkVehicle:
         self._signing = None            # a cosim.signing.SignatureCheck once require_signing() is called
         self._command_sources = None    # None: anyone may command (ArduPilot's SYSID_ENFORCE = 0)
         self.unexpected_source = 0      # messages ignored because of who sent them
+        # ArduPilot forwards a companion's broadcast messages to its other links (MAVLink routing):
+        # with route_broadcasts, the ROUTED ones go back out on the transport to every peer (a
+        # ground station on the same UDP port sees the companion's estimates). Off in lock-step runs.
+        self.route_broadcasts = False
+        self.routed = 0
 
     # ---------------------------------------------------------------- plumbing
     def attach(self, transport) -> None:
@@ -391,6 +397,11 @@ class MavlinkVehicle:
         for fn in self._hooks:
             fn("in", bytes(msg.get_msgbuf()), t_s)
         kind = msg.get_type()
+        if self.route_broadcasts and kind in ROUTED and self.transport is not None and (
+                msg.get_srcSystem(), msg.get_srcComponent()) != (SYSID, COMPID):
+            self.routed += 1
+            self.transport.write(bytes(msg.get_msgbuf()))
+            return
         target = (getattr(msg, "target_system", SYSID), getattr(msg, "target_component", COMPID))
         if target[0] not in (0, SYSID) or target[1] not in (0, COMPID):
             return  # addressed to someone else

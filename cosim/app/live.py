@@ -1,0 +1,256 @@
+"""The live map page: a run folder served to a browser as it is written, or replayed after.
+
+    server = LiveServer(run_dir, "127.0.0.1:8016")   # `cosim run|search --live`, `cosim view DIR`
+    server.start(); ...; server.stop()
+
+A standard-library HTTP server in a background thread. It serves one page
+(live_page.html: plain SVG and JavaScript, no build step, no internet; map
+tiles only when `--tiles URL` gives a tile server) and one data endpoint,
+`/data`, that the page polls. The data come from the run folder's own logs,
+which the mission flushes row by row (`site.json`, `track.csv`, `packets.csv`,
+`estimates.csv`, `regions.csv`, `heatmaps.jsonl`, and `summary.json` once the
+run is over): the live page and `cosim view` are one page over one folder.
+
+`/data?track=N&frames=M&estimates=K&heat=H` answers only what is new since the
+counts the page already has, so an answer costs what arrived since the last
+poll, not the run's length; the logs are tailed incrementally (each byte read
+once). The track is kept at TRACK_STEP_S (the page draws a line, not the 5 Hz
+fixes). tools/bench_live.py measures the endpoint with a 2-hour run loaded.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+from cosim.errors import UserError
+from cosim.geo import GeoOrigin
+
+PAGE = Path(__file__).with_name("live_page.html")
+TRACK_STEP_S = 1.0
+DEFAULT_ADDRESS = "127.0.0.1:8016"
+
+
+class _Tail:
+    """New complete lines of a file that is being appended to."""
+
+    def __init__(self, path: Path, header: bool):
+        self.path = path
+        self._offset = 0
+        self._rest = b""
+        self._skip_header = header
+
+    def lines(self) -> list[str]:
+        try:
+            with open(self.path, "rb") as fh:
+                fh.seek(self._offset)
+                data = fh.read()
+        except FileNotFoundError:
+            return []
+        self._offset += len(data)
+        data = self._rest + data
+        cut = data.rfind(b"\n") + 1
+        self._rest = data[cut:]
+        out = data[:cut].decode("utf-8", "replace").splitlines()
+        if self._skip_header and out:
+            self._skip_header = False
+            out = out[1:]
+        return out
+
+
+class RunFeed:
+    """What the page shows, read incrementally from a run folder (thread-safe)."""
+
+    def __init__(self, run_dir: Path, tiles: str | None = None):
+        self.run_dir = Path(run_dir)
+        self.tiles = tiles
+        self._lock = threading.Lock()
+        self._tails = {name: _Tail(self.run_dir / f, f.endswith(".csv")) for name, f in (
+            ("track", "track.csv"), ("packets", "packets.csv"), ("estimates", "estimates.csv"),
+            ("regions", "regions.csv"), ("heat", "heatmaps.jsonl"))}
+        self.site: dict | None = None
+        self.track: list[list] = []      # [t_s, east, north, up]
+        self.status: dict = {}
+        self.frames: list[list] = []     # [t_s, device number, rssi, east, north]
+        self.estimates: list[list] = []  # [t_s, device number, east, north, measurements, converged, region m2]
+        self.regions: list[list] = []    # [t_s, device number, region m2, [[e, n], ...]]
+        self.heat: list[dict] = []       # heatmaps.jsonl lines, "mac" replaced by "device"
+        self.devices: list[str] = []     # macs, numbered from 1 in order of appearance
+        self.summary: dict | None = None
+
+    def _device(self, mac: str) -> int:
+        if mac not in self.devices:
+            self.devices.append(mac)
+        return self.devices.index(mac) + 1
+
+    def refresh(self) -> None:
+        with self._lock:
+            if self.site is None:
+                self._read_site()
+            for row in csv.reader(self._tails["track"].lines()):
+                t = float(row[0])
+                if not self.track or t - self.track[-1][0] >= TRACK_STEP_S:
+                    self.track.append([t, round(float(row[4]), 1), round(float(row[5]), 1), round(float(row[6]), 1)])
+                self.status = {"t_s": t, "mode": row[9], "battery_pct": row[10], "phase": row[12],
+                               "east": float(row[4]), "north": float(row[5])}
+            for row in csv.reader(self._tails["packets"].lines()):
+                self.frames.append([float(row[0]), self._device(row[1]), int(row[2]), float(row[5]), float(row[6])])
+            for row in csv.reader(self._tails["estimates"].lines()):
+                self.estimates.append([float(row[0]), self._device(row[1]), float(row[2]), float(row[3]), int(row[4]),
+                                       row[5] == "1"])
+            for row in csv.reader(self._tails["regions"].lines()):
+                poly = [[float(v) for v in p.split(",")] for p in row[3].split()]
+                self.regions.append([float(row[0]), self._device(row[1]), float(row[2]), poly])
+            for line in self._tails["heat"].lines():
+                h = json.loads(line)
+                h["device"] = self._device(h.pop("mac"))
+                self.heat.append(h)
+            if self.summary is None and (self.run_dir / "summary.json").exists():
+                try:
+                    self.summary = json.loads((self.run_dir / "summary.json").read_text())
+                except ValueError:
+                    self.summary = None  # being written: next poll
+
+    def _read_site(self) -> None:
+        path = self.run_dir / "site.json"
+        if not path.exists():
+            return
+        try:
+            site = json.loads(path.read_text())
+        except ValueError:
+            return
+        o = site["origin"]
+        origin = GeoOrigin(o["lat_deg"], o["lon_deg"], o["alt_m"])
+        w, h = site["area_m"]
+        # Metres per degree at the area's centre, for placing map tiles (the page's only geodesy).
+        lat_c, lon_c, _ = origin.to_geodetic(w / 2, h / 2, 0.0)
+        e1, n1, _ = origin.to_enu(lat_c + 1e-3, lon_c + 1e-3, o["alt_m"])
+        e0, n0, _ = origin.to_enu(lat_c, lon_c, o["alt_m"])
+        site["geo"] = {"lat_c": float(lat_c), "lon_c": float(lon_c), "east_c": float(e0), "north_c": float(n0),
+                       "m_per_deg_lon": float((e1 - e0) / 1e-3), "m_per_deg_lat": float((n1 - n0) / 1e-3)}
+        site["tiles"] = self.tiles
+        self.site = site
+
+    def data(self, since: dict[str, int]) -> dict:
+        """What is new since the counts in `since` (track, frames, estimates, regions, heat)."""
+        self.refresh()
+        with self._lock:
+            def new(name, rows):
+                return rows[max(0, since.get(name, 0)):]
+
+            done = self.summary is not None
+            return {"site": self.site, "devices": self.devices, "status": self.status, "done": done,
+                    "counts": {"track": len(self.track), "frames": len(self.frames), "estimates": len(self.estimates),
+                               "regions": len(self.regions), "heat": len(self.heat)},
+                    "track": new("track", self.track), "frames": new("frames", self.frames),
+                    "estimates": new("estimates", self.estimates), "regions": new("regions", self.regions),
+                    "heat": new("heat", self.heat),
+                    "summary": None if not done else {k: self.summary.get(k) for k in ("terminated", "sim_time_s")}}
+
+
+class LiveServer:
+    """Serve a RunFeed on host:port (port 0: any free one; `url` says which)."""
+
+    def __init__(self, run_dir: Path, address: str = DEFAULT_ADDRESS, tiles: str | None = None, replay: bool = False):
+        host, _, port = address.rpartition(":")
+        try:
+            port_n = int(port)
+        except ValueError:
+            raise UserError(f"--live {address!r}: expected HOST:PORT or PORT, e.g. 127.0.0.1:8016") from None
+        self.feed = RunFeed(run_dir, tiles)
+        self.replay = replay
+        feed, page, mode = self.feed, PAGE.read_bytes(), "view" if replay else "live"
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 - the http.server name
+                url = urlparse(self.path)
+                if url.path in ("/", "/index.html"):
+                    self._send(200, "text/html; charset=utf-8", page)
+                elif url.path == "/data":
+                    q = parse_qs(url.query)
+                    try:
+                        since = {k: int(v[0]) for k, v in q.items() if k in ("track", "frames", "estimates",
+                                                                              "regions", "heat")}
+                    except ValueError:
+                        self._send(400, "text/plain", b"counts must be integers")
+                        return
+                    body = dict(feed.data(since), mode=mode)
+                    self._send(200, "application/json", json.dumps(body, separators=(",", ":")).encode())
+                else:
+                    self._send(404, "text/plain", b"not found")
+
+            def _send(self, code, kind, body: bytes):
+                self.send_response(code)
+                self.send_header("Content-Type", kind)
+                self.send_header("Content-Length", str(len(body)))
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):  # quiet: the run's own lines go to stderr
+                pass
+
+        try:
+            self._httpd = ThreadingHTTPServer((host or "127.0.0.1", port_n), Handler)
+        except OSError as exc:
+            raise UserError(f"--live {address!r}: cannot serve there ({exc.strerror or exc})") from None
+        self._httpd.daemon_threads = True
+        self._thread: threading.Thread | None = None
+
+    @property
+    def url(self) -> str:
+        host, port = self._httpd.server_address[:2]
+        return f"http://{host}:{port}/"
+
+    def start(self) -> "LiveServer":
+        self._thread = threading.Thread(target=self._httpd.serve_forever, name="cosim-live", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._httpd.shutdown()
+        self._httpd.server_close()
+
+
+def serve_until_interrupted(server: LiveServer, what: str) -> None:
+    """Keep serving a finished run's page until Ctrl-C (the caller's KeyboardInterrupt ends it)."""
+    print(f"{what}: {server.url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    try:
+        threading.Event().wait()
+    finally:
+        server.stop()
+
+
+def live_arguments(p) -> None:
+    p.add_argument("--live", nargs="?", const=DEFAULT_ADDRESS, default=None, metavar="[HOST:]PORT",
+                   help=f"serve the live map page while the mission runs (default {DEFAULT_ADDRESS}; port 0: any free "
+                        "one) and keep serving it afterwards until Ctrl-C")
+    p.add_argument("--tiles", default=None, metavar="URL",
+                   help="map tiles under the page, e.g. https://tile.openstreetmap.org/{z}/{x}/{y}.png "
+                        "(default: none, the page works offline)")
+
+
+def address(value: str) -> str:
+    return value if ":" in value else f"127.0.0.1:{value}"
+
+
+# -------------------------------------------------------------------- view
+def view_arguments(p) -> None:
+    p.add_argument("run_dir", metavar="DIR", help="a finished run folder (cosim run / search / replay)")
+    p.add_argument("--listen", default=DEFAULT_ADDRESS, metavar="[HOST:]PORT",
+                   help=f"where to serve the page (default {DEFAULT_ADDRESS}; port 0: any free one)")
+    p.add_argument("--tiles", default=None, metavar="URL", help="map tiles under the page (default: none)")
+
+
+def view_main(args) -> int:
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "site.json").exists():
+        raise UserError(f"{run_dir}: not a run folder of this version of cosim (no site.json)")
+    server = LiveServer(run_dir, address(args.listen), args.tiles, replay=True).start()
+    serve_until_interrupted(server, f"cosim view: replaying {run_dir}")
+    return 0
