@@ -9,6 +9,7 @@ The browser is the OS's (`apt-get install chromium chromium-driver`, which
 .ci/run does); without it the browser tests are skipped and say why.
 """
 
+import base64
 import csv
 import json
 import subprocess
@@ -19,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from cosim.app.live import TRACK_STEP_S, RunFeed
+from cosim.app.live import HEAT_STEP_S, TRACK_STEP_S, RunFeed
 from tests.test_run_digest import SCENARIO
 
 CHROMIUM, DRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
@@ -162,7 +163,9 @@ def test_the_data_endpoint_answers_only_what_is_new(scenario_file, tmp_path):
     assert len(full["frames"]) == len(packets) and full["counts"]["frames"] == len(packets)
     assert full["track"][0][0] == float(track[0]["t_s"])
     assert all(b[0] - a[0] >= TRACK_STEP_S - 1e-9 for a, b in zip(full["track"], full["track"][1:]))
-    assert full["heat"] and all(len(h["values"]) == h["nx"] * h["ny"] for h in full["heat"])
+    assert full["heat"] and all(len(base64.b64decode(h["b64"])) == h["nx"] * h["ny"] for h in full["heat"])
+    times = [h["t_s"] for h in full["heat"] if h["device"] == 1]
+    assert all(b - a >= HEAT_STEP_S for a, b in zip(times, times[1:]))
     again = feed.data(full["counts"])
     assert all(again[k] == [] for k in ("track", "frames", "estimates", "regions", "heat"))
     part = feed.data(dict(full["counts"], frames=len(packets) - 3))

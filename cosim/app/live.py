@@ -20,8 +20,10 @@ fixes). tools/bench_live.py measures the endpoint with a 2-hour run loaded.
 
 from __future__ import annotations
 
+import base64
 import csv
 import json
+import math
 import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -32,7 +34,8 @@ from cosim.errors import UserError
 from cosim.geo import GeoOrigin
 
 PAGE = Path(__file__).with_name("live_page.html")
-TRACK_STEP_S = 1.0
+TRACK_STEP_S = 1.0   # the track the page draws: a point a second
+HEAT_STEP_S = 10.0   # heat maps kept: at most one a device this often (the onboard maps come every 10 s)
 DEFAULT_ADDRESS = "127.0.0.1:8016"
 
 
@@ -64,7 +67,13 @@ class _Tail:
 
 
 class RunFeed:
-    """What the page shows, read incrementally from a run folder (thread-safe)."""
+    """What the page shows, read incrementally from a run folder (thread-safe).
+
+    Each row is turned into JSON once, when it is read: an answer is the join of the rows it
+    carries, so its cost is its size, whatever the length of the run. Heat maps travel as
+    base64 bytes (one per cell), and their history is kept every HEAT_STEP_S per device."""
+
+    LISTS = ("track", "frames", "estimates", "regions", "heat")
 
     def __init__(self, run_dir: Path, tiles: str | None = None):
         self.run_dir = Path(run_dir)
@@ -74,12 +83,13 @@ class RunFeed:
             ("track", "track.csv"), ("packets", "packets.csv"), ("estimates", "estimates.csv"),
             ("regions", "regions.csv"), ("heat", "heatmaps.jsonl"))}
         self.site: dict | None = None
-        self.track: list[list] = []      # [t_s, east, north, up]
+        # JSON rows: track [t_s, east, north, up]; frames [t_s, device, rssi, east, north]; estimates
+        # [t_s, device, east, north, measurements, converged]; regions [t_s, device, m2, [[e, n], ...]];
+        # heat {"t_s", "device", "kind", "nx", "ny", "b64"}
+        self.rows: dict[str, list[str]] = {name: [] for name in self.LISTS}
+        self._t_track = -math.inf
+        self._t_heat: dict[int, float] = {}
         self.status: dict = {}
-        self.frames: list[list] = []     # [t_s, device number, rssi, east, north]
-        self.estimates: list[list] = []  # [t_s, device number, east, north, measurements, converged, region m2]
-        self.regions: list[list] = []    # [t_s, device number, region m2, [[e, n], ...]]
-        self.heat: list[dict] = []       # heatmaps.jsonl lines, "mac" replaced by "device"
         self.devices: list[str] = []     # macs, numbered from 1 in order of appearance
         self.summary: dict | None = None
 
@@ -89,27 +99,36 @@ class RunFeed:
         return self.devices.index(mac) + 1
 
     def refresh(self) -> None:
+        dump = json.dumps
         with self._lock:
             if self.site is None:
                 self._read_site()
+            rows = self.rows
             for row in csv.reader(self._tails["track"].lines()):
                 t = float(row[0])
-                if not self.track or t - self.track[-1][0] >= TRACK_STEP_S:
-                    self.track.append([t, round(float(row[4]), 1), round(float(row[5]), 1), round(float(row[6]), 1)])
+                if t - self._t_track >= TRACK_STEP_S:
+                    self._t_track = t
+                    rows["track"].append(dump([t, round(float(row[4]), 1), round(float(row[5]), 1),
+                                               round(float(row[6]), 1)]))
                 self.status = {"t_s": t, "mode": row[9], "battery_pct": row[10], "phase": row[12],
                                "east": float(row[4]), "north": float(row[5])}
             for row in csv.reader(self._tails["packets"].lines()):
-                self.frames.append([float(row[0]), self._device(row[1]), int(row[2]), float(row[5]), float(row[6])])
+                rows["frames"].append(dump([float(row[0]), self._device(row[1]), int(row[2]), float(row[5]),
+                                            float(row[6])]))
             for row in csv.reader(self._tails["estimates"].lines()):
-                self.estimates.append([float(row[0]), self._device(row[1]), float(row[2]), float(row[3]), int(row[4]),
-                                       row[5] == "1"])
+                rows["estimates"].append(dump([float(row[0]), self._device(row[1]), float(row[2]), float(row[3]),
+                                               int(row[4]), row[5] == "1"]))
             for row in csv.reader(self._tails["regions"].lines()):
                 poly = [[float(v) for v in p.split(",")] for p in row[3].split()]
-                self.regions.append([float(row[0]), self._device(row[1]), float(row[2]), poly])
+                rows["regions"].append(dump([float(row[0]), self._device(row[1]), float(row[2]), poly]))
             for line in self._tails["heat"].lines():
                 h = json.loads(line)
-                h["device"] = self._device(h.pop("mac"))
-                self.heat.append(h)
+                dev = self._device(h["mac"])
+                if h["t_s"] - self._t_heat.get(dev, -math.inf) < HEAT_STEP_S:
+                    continue
+                self._t_heat[dev] = h["t_s"]
+                rows["heat"].append(dump({"t_s": h["t_s"], "device": dev, "kind": h["kind"], "nx": h["nx"],
+                                          "ny": h["ny"], "b64": base64.b64encode(bytes(h["values"])).decode()}))
             if self.summary is None and (self.run_dir / "summary.json").exists():
                 try:
                     self.summary = json.loads((self.run_dir / "summary.json").read_text())
@@ -136,21 +155,22 @@ class RunFeed:
         site["tiles"] = self.tiles
         self.site = site
 
-    def data(self, since: dict[str, int]) -> dict:
-        """What is new since the counts in `since` (track, frames, estimates, regions, heat)."""
+    def answer(self, since: dict[str, int], **extra) -> bytes:
+        """The /data answer (JSON bytes): what is new since the counts in `since`."""
         self.refresh()
         with self._lock:
-            def new(name, rows):
-                return rows[max(0, since.get(name, 0)):]
-
             done = self.summary is not None
-            return {"site": self.site, "devices": self.devices, "status": self.status, "done": done,
-                    "counts": {"track": len(self.track), "frames": len(self.frames), "estimates": len(self.estimates),
-                               "regions": len(self.regions), "heat": len(self.heat)},
-                    "track": new("track", self.track), "frames": new("frames", self.frames),
-                    "estimates": new("estimates", self.estimates), "regions": new("regions", self.regions),
-                    "heat": new("heat", self.heat),
-                    "summary": None if not done else {k: self.summary.get(k) for k in ("terminated", "sim_time_s")}}
+            head = {"site": self.site, "devices": self.devices, "status": self.status, "done": done,
+                    "counts": {name: len(rows) for name, rows in self.rows.items()},
+                    "summary": None if not done else {k: self.summary.get(k) for k in ("terminated", "sim_time_s")},
+                    **extra}
+            parts = [json.dumps(head, separators=(",", ":"))[:-1]]
+            for name, rows in self.rows.items():
+                parts.append(f',"{name}":[' + ",".join(rows[max(0, since.get(name, 0)):]) + "]")
+        return ("".join(parts) + "}").encode()
+
+    def data(self, since: dict[str, int]) -> dict:
+        return json.loads(self.answer(since))
 
 
 class LiveServer:
@@ -179,8 +199,7 @@ class LiveServer:
                     except ValueError:
                         self._send(400, "text/plain", b"counts must be integers")
                         return
-                    body = dict(feed.data(since), mode=mode)
-                    self._send(200, "application/json", json.dumps(body, separators=(",", ":")).encode())
+                    self._send(200, "application/json", feed.answer(since, mode=mode))
                 else:
                     self._send(404, "text/plain", b"not found")
 
@@ -251,6 +270,8 @@ def view_main(args) -> int:
     run_dir = Path(args.run_dir)
     if not (run_dir / "site.json").exists():
         raise UserError(f"{run_dir}: not a run folder of this version of cosim (no site.json)")
-    server = LiveServer(run_dir, address(args.listen), args.tiles, replay=True).start()
+    server = LiveServer(run_dir, address(args.listen), args.tiles, replay=True)
+    server.feed.refresh()  # read the whole folder once, before the first request
+    server.start()
     serve_until_interrupted(server, f"cosim view: replaying {run_dir}")
     return 0
