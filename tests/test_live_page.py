@@ -12,6 +12,7 @@ The browser is the OS's (`apt-get install chromium chromium-driver`, which
 import base64
 import csv
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -101,7 +102,8 @@ def scenario_file(tmp_path_factory):
 def test_the_live_page_shows_the_mission_as_it_flies_and_replays_it_after(scenario_file, tmp_path):
     run = tmp_path / "run"
     served = _Served(["run", str(scenario_file), "--set", "planner.method=bayes", "--set", "budget.search_s=240",
-                      "--out", str(run), "--no-plots", "--live", "127.0.0.1:0", "--pace", "40"])
+                      "--out", str(run), "--no-plots", "--live", "127.0.0.1:0", "--pace", "40",
+                      "--tiles", "http://127.0.0.1:9/{z}/{x}/{y}.png"])  # nobody serves them: the page works on
     driver = _browser(tmp_path / "profile")
     try:
         driver.get(served.url)
@@ -111,6 +113,8 @@ def test_the_live_page_shows_the_mission_as_it_flies_and_replays_it_after(scenar
         moved = _wait("an estimate to move", lambda: any(
             d in first and v[:2] != first[d][:2] and v[2] > first[d][2] for d, v in _estimates(driver).items()))
         assert moved
+        tiles = driver.execute_script("return [...document.querySelectorAll('#tiles image')].map((i) => i.getAttribute('href'))")
+        assert tiles and all(re.fullmatch(r"http://127\.0\.0\.1:9/1[5-8]/\d+/\d+\.png", t) for t in tiles), tiles
         assert _count(driver, "circle.frame"), "frames are drawn"
         _wait("a posterior heat map", lambda: _count(driver, "image.heat"))
         assert _count(driver, "polygon.region"), "the 90 % region is drawn"

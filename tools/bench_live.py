@@ -11,8 +11,8 @@ same process (the project's yardstick for speed). Then the page's server
 
 - full: the whole run (a page opened on it, or `cosim view`), after the folder is read;
 - poll: a live poll (the counts the page has, a few rows new);
-- first: the very first answer of a server that has not read the folder yet (`cosim run
-  --live` never has this: it reads the logs as they grow; `cosim view` reads before serving).
+- read_whole_run_ms: reading the whole folder at once, which no answer waits for (`--live`
+  reads the logs every 0.5 s as they grow, `cosim view` reads the folder before serving).
 
 Times are wall milliseconds, median and max of `--repeat` answers each.
 """
@@ -60,14 +60,12 @@ def _stats(samples: list[tuple[float, int]]) -> dict:
 
 
 def measure(run_dir: Path, repeat: int) -> dict:
-    from cosim.app.live import LiveServer
+    from cosim.app.live import LiveServer, RunFeed
 
     out = {}
-    first = LiveServer(run_dir, "127.0.0.1:0").start()
-    try:
-        out["first"] = _stats([_get(first.url + "data")])
-    finally:
-        first.stop()
+    t0 = time.perf_counter()
+    RunFeed(run_dir).refresh()
+    out["read_whole_run_ms"] = round((time.perf_counter() - t0) * 1000.0, 1)
     server = LiveServer(run_dir, "127.0.0.1:0")
     server.feed.refresh()
     server.start()

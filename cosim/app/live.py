@@ -37,6 +37,7 @@ PAGE = Path(__file__).with_name("live_page.html")
 TRACK_STEP_S = 1.0   # the track the page draws: a point a second
 HEAT_STEP_S = 10.0   # heat maps kept: at most one a device this often (the onboard maps come every 10 s)
 DEFAULT_ADDRESS = "127.0.0.1:8016"
+READ_PERIOD_S = 0.5  # the server reads the growing logs this often
 
 
 class _Tail:
@@ -220,6 +221,7 @@ class LiveServer:
             raise UserError(f"--live {address!r}: cannot serve there ({exc.strerror or exc})") from None
         self._httpd.daemon_threads = True
         self._thread: threading.Thread | None = None
+        self._stopped = threading.Event()
 
     @property
     def url(self) -> str:
@@ -229,18 +231,29 @@ class LiveServer:
     def start(self) -> "LiveServer":
         self._thread = threading.Thread(target=self._httpd.serve_forever, name="cosim-live", daemon=True)
         self._thread.start()
+        # Keep reading the logs as they grow, page or no page: a page opened late in a long run
+        # gets its answer from what is read already, not from hours of logs read at its request.
+        self._reader = threading.Thread(target=self._keep_reading, name="cosim-live-reader", daemon=True)
+        self._reader.start()
         return self
 
+    def _keep_reading(self) -> None:
+        while not self._stopped.wait(READ_PERIOD_S):
+            self.feed.refresh()
+
     def stop(self) -> None:
+        self._stopped.set()
         self._httpd.shutdown()
         self._httpd.server_close()
 
 
 def serve_until_interrupted(server: LiveServer, what: str) -> None:
-    """Keep serving a finished run's page until Ctrl-C (the caller's KeyboardInterrupt ends it)."""
+    """Keep serving a finished run's page until Ctrl-C (which is then no error: the run is written)."""
     print(f"{what}: {server.url} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     try:
         threading.Event().wait()
+    except KeyboardInterrupt:
+        print("stopped serving the page", file=sys.stderr)
     finally:
         server.stop()
 
