@@ -150,13 +150,16 @@ def test_the_live_page_shows_the_mission_as_it_flies_and_replays_it_after(scenar
         driver.quit()
 
 
-def test_the_data_endpoint_answers_only_what_is_new(scenario_file, tmp_path):
+def test_the_data_endpoint_answers_only_what_is_new_and_the_maps_change_nothing(scenario_file, tmp_path):
     from cosim.cosim import run_mission
     from cosim.scenario import load_scenario
 
-    run = tmp_path / "run"
-    run_mission(load_scenario(scenario_file, ["planner.method=bayes", "budget.search_s=60"]), run, plots=False,
-                heatmaps=True)
+    run, plain = tmp_path / "run", tmp_path / "plain"
+    scenario = load_scenario(scenario_file, ["planner.method=bayes", "budget.search_s=120"])
+    run_mission(scenario, run, plots=False, heatmaps=True)
+    run_mission(scenario, plain, plots=False)
+    for name in ("estimates.csv", "regions.csv", "track.csv"):  # the page's maps never change the mission
+        assert (run / name).read_bytes() == (plain / name).read_bytes(), name
     feed = RunFeed(run)
     full = feed.data({})
     with open(run / "track.csv", newline="") as fh:
