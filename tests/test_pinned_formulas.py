@@ -1,0 +1,155 @@
+"""The formulas the core rests on, each against a computation by hand or a closed form
+that does not use the code under test (issue 17: a missing square, a clamp, a gain
+constant and a guard distance each passed the whole suite before these).
+
+- channel: log-distance path loss with the distance clamped to 1 m, the reported RSSI
+  (signal + noise floor, whole dBm), and the decode decision taken on the faded power;
+- position filter: its steady-state covariance equals the discrete Riccati solution for
+  its R = diag(sigma_p^2, sigma_v^2) and Q = a^2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]];
+- L1: a = 4 zeta^2 Vg^2 / L1 sin(Nu), L1 = zeta T Vg / pi (ArduPilot AP_L1_Control),
+  and the overshoot guard that turns back to B three seconds of flight past it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.linalg import solve_discrete_are
+
+from cosim.onboard.navfilter import NavFilter
+from cosim.sim.flight import l1
+from cosim.sim.radio.channel import ChannelParams, LogDistanceChannel, decode_probability, path_loss_db
+
+AREA = (1000.0, 1000.0)
+
+
+# -- channel -----------------------------------------------------------------
+
+def _hand_loss_db(d_m, n=2.2, l1m=40.0):
+    return l1m + 10.0 * n * math.log10(max(d_m, 1.0))
+
+
+def _hand_power_dbm(eirp_dbm, d_m):
+    return eirp_dbm - _hand_loss_db(d_m)
+
+
+@pytest.mark.parametrize("d_m", [0.05, 0.3, 0.999, 1.0, 2.0, 37.0, 480.0])
+def test_path_loss_is_log_distance_with_the_distance_clamped_to_one_metre(d_m):
+    assert float(path_loss_db(np.array([d_m]), 2.2, 40.0)[0]) == pytest.approx(_hand_loss_db(d_m), abs=1e-9)
+    assert float(path_loss_db(np.array([d_m]), 3.1, 47.0)[0]) == pytest.approx(_hand_loss_db(d_m, 3.1, 47.0), abs=1e-9)
+
+
+def test_channel_rssi_against_a_hand_computation_near_and_far():
+    # No shadowing, no fading: the reported RSSI is round(10 log10(10^(P/10) + 10^(N0/10))).
+    params = ChannelParams(shadowing_sigma_db=0.0, fast_fading_sigma_db=0.0)
+    ch = LogDistanceChannel(params, AREA, 1, np.random.default_rng(0))
+    tx = np.array([500.0, 500.0, 1.5])
+    d = np.array([0.4, 0.9, 3.0, 60.0, 400.0, 900.0])          # slant distances, m (the first two under 1 m)
+    rx = tx + np.column_stack([np.zeros_like(d), d, np.zeros_like(d)])
+    mean = ch.mean_power_dbm(0, tx, rx, 20.0)
+    hand = np.array([_hand_power_dbm(20.0, x) for x in d])
+    assert mean == pytest.approx(hand, abs=1e-9)
+    assert mean[0] == mean[1] == pytest.approx(-20.0)            # 20 dBm EIRP - 40 dB at (clamped) 1 m
+    rssi, heard = ch.receive(0, tx, rx, 20.0)
+    with_noise = np.rint(10 * np.log10(10 ** (hand / 10) + 10 ** (params.noise_floor_dbm / 10)))
+    assert rssi.tolist() == with_noise.astype(int).tolist()
+    assert rssi.tolist()[:5] == [-20, -20, -30, -59, -77] and rssi[5] == -85  # hand: -84.99 signal + -101 noise
+    assert heard[:5].all()
+
+
+def test_decode_follows_the_faded_power_of_each_frame():
+    # 40 000 frames at a mean power mid-curve with 6 dB fading: a frame faded up is
+    # heard more often than one faded down, as decode_probability of its own power says.
+    params = ChannelParams(shadowing_sigma_db=0.0, fast_fading_sigma_db=6.0)
+    ch = LogDistanceChannel(params, AREA, 1, np.random.default_rng(17))
+    eirp = -88.5 + 40.0 + 22.0 * math.log10(300.0)                # mean power = -88.5 dBm, the curve's centre
+    n = 40000
+    tx = np.array([0.0, 0.0, 0.0])
+    rx = np.tile([300.0, 0.0, 0.0], (n, 1))
+    rssi, heard = ch.receive(0, tx, rx, eirp)
+    for r in (-90, -89, -88, -87, -86, -84):
+        sel = rssi == r
+        assert sel.sum() > 800
+        # The reported value is whole dBm of signal + noise: the signal power of a frame
+        # reported r lies within +-0.5 dB of r - 0.3 dB (the -101 dBm floor adds ~0.3 dB).
+        lo, hi = decode_probability(np.array([r - 0.9, r + 0.3]), params.sensitivity_dbm, params.loss_curve_width_db)
+        frac = heard[sel].mean()
+        se = math.sqrt(0.25 / sel.sum())                           # binomial standard error, at most
+        assert lo - 4 * se <= frac <= hi + 4 * se, (r, frac, lo, hi)
+    assert heard[rssi >= -84].mean() > 0.97 and heard[rssi < -90].sum() == 0
+
+
+# -- position filter ---------------------------------------------------------
+
+@pytest.mark.parametrize("pos_sigma, vel_sigma, accel, dt", [(2.5, 0.3, 3.0, 0.2), (1.2, 0.5, 0.7, 0.25)])
+def test_filter_steady_state_covariance_is_the_riccati_solution(pos_sigma, vel_sigma, accel, dt):
+    nf = NavFilter(pos_sigma_m=pos_sigma, vel_sigma_mps=vel_sigma, accel_noise_mps2=accel)
+    rng = np.random.default_rng(4)
+    for k in range(400):
+        nf.add_fix(k * dt, rng.normal(0, 3, 3), rng.normal(0, 0.3, 3))
+    nf.position_at(400 * dt)                                       # filters the pending fixes
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    Q = accel**2 * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])   # white acceleration, by hand
+    R = np.diag([pos_sigma**2, vel_sigma**2])
+    prior = solve_discrete_are(F.T, np.eye(2), Q, R)               # predicted covariance, steady state
+    post = prior - prior @ np.linalg.inv(prior + R) @ prior
+    for axis in range(3):
+        block = nf.kf.P[np.ix_([axis, axis + 3], [axis, axis + 3])]
+        assert block == pytest.approx(post, rel=1e-6)
+    assert np.all(nf.kf.P[:3, 3:][~np.eye(3, dtype=bool)] == 0.0)     # axes independent
+
+
+# -- L1 ---------------------------------------------------------------------
+
+def _ardupilot_accel(vg, nu, period, damping):
+    """AP_L1_Control: L1 = damping * period * Vg / pi; a = 4 damping^2 Vg^2 / L1 sin(Nu), |Nu| <= 90 deg."""
+    l1_dist = damping * period * vg / math.pi
+    return 4.0 * damping**2 * vg**2 / l1_dist * math.sin(max(-math.pi / 2, min(math.pi / 2, nu)))
+
+
+@pytest.mark.parametrize("damping, period", [(0.75, 15.0), (0.6, 20.0), (0.9, 12.0)])
+@pytest.mark.parametrize("track_err_deg", [10.0, -35.0, 120.0])
+def test_l1_gain_matches_ardupilots_formula(damping, period, track_err_deg):
+    # On a northbound leg, on its line, flying track_err_deg right of it: Nu = -track error.
+    vg = 17.0
+    psi = math.radians(track_err_deg)
+    a, xt = l1.waypoint_lateral_accel(0.0, 100.0, vg * math.sin(psi), vg * math.cos(psi), psi,
+                                      0.0, 0.0, 0.0, 2000.0, period, damping)
+    assert xt == pytest.approx(0.0, abs=1e-9)
+    assert a == pytest.approx(_ardupilot_accel(vg, -psi, period, damping), rel=1e-9)
+    assert l1.l1_distance_m(vg, period, damping) == pytest.approx(damping * period * vg / math.pi)
+
+
+def test_l1_gain_with_a_cross_track_error():
+    # 30 m left of the leg, aligned with it: Nu = asin(xtrack / L1) (L1 = 60.9 m here).
+    vg, period, damping = 17.0, 15.0, 0.75
+    l1_dist = damping * period * vg / math.pi
+    a, xt = l1.waypoint_lateral_accel(-30.0, 100.0, 0.0, vg, 0.0, 0.0, 0.0, 0.0, 2000.0, period, damping)
+    assert xt == pytest.approx(30.0)
+    assert a == pytest.approx(_ardupilot_accel(vg, math.asin(30.0 / l1_dist), period, damping), rel=1e-9)
+
+
+def test_loiter_capture_uses_the_same_gain():
+    # 500 m east of a 100 m circle, flying north: capture, Nu = angle to the centre (90 deg left, limited).
+    vg, period, damping = 17.0, 15.0, 0.75
+    a, captured = l1.loiter_lateral_accel(500.0, 0.0, 0.0, vg, 0.0, 0.0, 0.0, 100.0, 1, period, damping)
+    assert not captured
+    assert a == pytest.approx(_ardupilot_accel(vg, -math.pi / 2, period, damping), rel=1e-9)
+
+
+@pytest.mark.parametrize("vg", [12.0, 20.0])
+def test_overshoot_guard_turns_back_three_seconds_of_flight_past_b(vg):
+    # Leg A(0,0) -> B(0,1000) north; the aircraft 2 m left of the line, flying on north past B.
+    # Up to 3 s of flight past B it still tracks the leg (a small correction for the 2 m);
+    # beyond, it turns back to B: the full demand (Nu limited to 90 deg).
+    period, damping = 15.0, 0.75
+    full = _ardupilot_accel(vg, math.pi / 2, period, damping)
+    def accel(past_b_s):
+        a, _ = l1.waypoint_lateral_accel(-2.0, 1000.0 + past_b_s * vg, 0.0, vg, 0.0,
+                                         0.0, 0.0, 0.0, 1000.0, period, damping)
+        return a
+    assert 0.0 < accel(2.9) < 0.1 * full
+    assert abs(accel(3.1)) == pytest.approx(full, rel=1e-6)
+    assert abs(accel(10.0)) == pytest.approx(full, rel=1e-6)
