@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from scipy.stats import norm
 
 from cosim.onboard.locate import acquisition as acq
 from cosim.onboard.locate.gp import GaussianProcess, Hyper
@@ -22,7 +23,11 @@ def test_ei_equals_monte_carlo_expectation():
 def test_ei_is_zero_where_sigma_is_zero_and_never_negative():
     ei = acq.expected_improvement(np.array([5.0, -1.0, 0.0]), np.array([0.0, 0.0, 1e-300]), 0.0)
     assert ei[0] == 0.0 and ei[1] == 0.0  # the paper sets EI = 0 at sigma = 0, even when mu > mu+
-    assert np.all(ei >= 0) and np.all(np.isfinite(ei))
+    assert ei[2] == pytest.approx(1e-300 / np.sqrt(2 * np.pi), rel=1e-12)   # sigma phi(0) at mu = mu+
+    # Far below mu+ the closed form's two terms nearly cancel: it must still be the small
+    # positive E[max(0, f - mu+)], -3 Phi(-3) + phi(-3) = 3.83e-4 (scipy's normal, not ours).
+    low = acq.expected_improvement(np.array([-3.0, -8.0]), np.array([1.0, 1.0]), 0.0)
+    assert low == pytest.approx([-3 * norm.cdf(-3) + norm.pdf(-3), -8 * norm.cdf(-8) + norm.pdf(-8)], rel=1e-6)
     far = acq.expected_improvement(np.array([-1e3]), np.array([1.0]), 0.0)
     assert far[0] == 0.0
 

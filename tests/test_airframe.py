@@ -300,6 +300,10 @@ def test_wind_above_25_mps_raises_user_error_naming_the_value(af, speed):
 
 def test_wind_of_25_mps_is_accepted_for_stress(af):
     af.set_wind(25.0, 0.0)
+    s = af.reset(0.0, 0.0, 100.0, 0.0, CRUISE)
+    assert s.wind_ned_mps[0] == pytest.approx(-25.0, abs=1e-6)   # from the north: blows south
+    assert s.groundspeed_mps == pytest.approx(abs(CRUISE - 25.0), abs=1e-6)   # flying backwards over the ground
+    assert s.vel_ned_mps[0] == pytest.approx(CRUISE - 25.0, abs=1e-6)
     af.set_wind(0.0, 0.0)
 
 

@@ -281,7 +281,9 @@ def test_ninety_percent_region_is_calibrated_on_the_models_own_data():
     # instead by requiring them small and the estimates close.
     assert 30 <= hits <= trials, (hits, heard)
     assert np.median(areas) < 0.1 * 1000.0 * 1000.0, np.median(areas)
-    assert np.median(errors) < 120.0, np.median(errors)
+    # Measured: median 69.2 m over these 40 trials; ranks 17-23 (the median's spread at n = 40)
+    # are 61-74 m, so the bar sits about three of those spreads above.
+    assert np.median(errors) < 90.0, np.median(errors)
 
 
 # --------------------------------------------------------------------------- 5. rhythm

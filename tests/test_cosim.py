@@ -63,7 +63,8 @@ def test_the_mission_finds_the_phone_and_comes_home(small_run):
     _, summary = small_run
     dev = summary["devices"][0]
     assert dev["n_frames"] >= 10
-    assert dev["error_m"] is not None and dev["error_m"] < 120.0
+    # Measured 67.5 m (seed 4); seeds 5, 6, 7 of the same scenario: 40.8, 26.8, 49.5 m.
+    assert dev["error_m"] is not None and dev["error_m"] < 90.0
     assert summary["home_reached"]
     assert summary["energy"]["reserve_kept"]
     # error_vs_time: every 10 s, from 0 to the end of the search.

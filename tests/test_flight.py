@@ -63,11 +63,14 @@ def test_loiter_holds_for_30_min_in_12_mps_wind_and_moderate_turbulence(stall_mp
     tr = fc.fly(v, 1800.0).after(120.0)
     err = np.hypot(tr.east_m, tr.north_m) - 100.0
     rms = [math.sqrt(np.mean(e ** 2)) for e in np.array_split(err, 3)]
-    # Not diverging: every 9-minute third within 15 m RMS, and never blown off the circle.
-    assert max(rms) <= 15.0
-    assert np.max(np.abs(err)) <= 100.0
-    assert math.sqrt(np.mean((tr.up_m - fc.CARD_UP_M) ** 2)) <= 10.0
-    assert np.max(np.abs(tr.up_m - fc.CARD_UP_M)) <= 50.0
+    # Not diverging: every 9-minute third within 10 m RMS, and never blown off the circle.
+    # Measured with turbulence seeds 11, 12, 13: thirds 4.4-8.0 m RMS, max |r - 100| 25.8,
+    # 22.7, 39.9 m, height 2.2-2.4 m RMS and 7.5-7.9 m at worst; the bars hold the worst
+    # seed with some 20-50 % to spare (a gust seed is a coin toss of that size).
+    assert max(rms) <= 10.0
+    assert np.max(np.abs(err)) <= 50.0
+    assert math.sqrt(np.mean((tr.up_m - fc.CARD_UP_M) ** 2)) <= 4.0
+    assert np.max(np.abs(tr.up_m - fc.CARD_UP_M)) <= 12.0
     # The turbulence really was there: the airspeed moved by metres per second.
     assert np.std(tr.airspeed_mps) > 0.5
     assert np.min(tr.airspeed_mps) >= stall_mps + 2.0

@@ -145,8 +145,17 @@ def test_repeated_positions_never_break_cholesky():
     for h in (PAPER, Hyper(200.0, 1e-7, 3.32)):
         gp = GaussianProcess(h)
         gp.add_batch(x, y)
-        mean, var = gp.posterior(rng.uniform(0, 1000, (20, 2)))
-        assert np.all(np.isfinite(mean)) and np.all(var >= 0)
+        pts = rng.uniform(0, 1000, (20, 2))
+        mean, var = gp.posterior(pts)
+        assert np.all(np.isfinite(mean))
+        # The variance by hand: k** - k*^T (K + s^2 I)^-1 k*; with a 1e-7 dB noise the data are
+        # (to 1e-9 m) two exact points, so the posterior is the noise-free one at those two.
+        data = x if h is PAPER else spots[[0, 2]]
+        noise = h.sigma_noise**2 if h is PAPER else 0.0
+        kern = lambda a, b: h.sigma_f**2 * np.exp(-((a[:, None, :] - b[None, :, :]) ** 2).sum(-1) / h.lengthscale_m**2)
+        ks = kern(data, pts)
+        hand = h.sigma_f**2 - np.sum(ks * np.linalg.solve(kern(data, data) + noise * np.eye(len(data)), ks), axis=0)
+        assert var == pytest.approx(hand, rel=1e-6, abs=1e-4 * h.sigma_f**2)
         assert np.all((mean >= y.min() - 1e-6) & (mean <= y.max() + 1e-6))
         L, jitter = noisy_cholesky(x, h)
         assert np.all(np.isfinite(L)) and jitter > 0

@@ -54,8 +54,10 @@ def test_filter_beats_latest_raw_fix_at_frame_times():
         e_filt, e_raw, e_smooth, _ = _run(seed)
         # raw: 2.5 m noise per axis (3.5 m horizontal) + up to 0.2 s x 16 m/s of lag
         assert e_raw > 3.5
-        assert e_filt < 0.6 * e_raw, (e_filt, e_raw)
-        assert e_smooth < e_filt, (e_smooth, e_filt)
+        # Measured over seeds 1-6: e_filt / e_raw 0.129-0.148 (e_filt 0.53-0.62 m), e_smooth /
+        # e_filt 0.63-0.83. The bars leave the seed-to-seed spread (sd 0.007, 0.07) three times over.
+        assert e_filt < 0.17 * e_raw and e_filt < 0.75, (e_filt, e_raw)
+        assert e_smooth < 0.9 * e_filt, (e_smooth, e_filt)
 
 
 def test_bad_fixes_are_rejected_and_counted():

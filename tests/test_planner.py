@@ -125,7 +125,7 @@ def test_single_device_found_with_paper_parameters(seed):
     err = np.hypot(est.east_m - phones[0].pos[0], est.north_m - phones[0].pos[1])
     print(f"seed {seed}: error {err:.1f} m at {t_done:.0f} s, {est.n_measurements} meas, {heard} in 5 min, "
           f"{planner.decisions[-1].reason}")
-    assert err < 100.0
+    assert err < 60.0   # measured 16-44 m on seeds 1-5 (sd 9.7 m over 20 seeds: 60 m is 3.8 sd above the mean)
     assert planner.decisions[-1].kind == "done"
 
 
@@ -142,7 +142,9 @@ def test_single_device_statistics_over_twenty_runs():
         t_done.append(t)
         heard.append(h)
     assert 10 <= np.median(heard) <= 30  # the world is as sparse as the paper's
-    assert np.mean(errs) < 50.0 and np.max(errs) < 100.0, np.round(errs)
+    # The paper's bars are a mean of about 50 m and none over 100 m; measured here: mean 23.0 m,
+    # max 39.7 m, sd 9.7 m (standard error of the mean 2.2 m). Bars: the mean 3 se above, the max 60 m.
+    assert np.mean(errs) < 30.0 and np.max(errs) < 60.0, np.round(errs)
     assert np.median(t_done) < 900.0
 
 
@@ -155,7 +157,7 @@ def test_online_hyperparameter_fit_runs_and_finds():
     gp = planner._devices[phones[0].mac].gp
     assert gp.hyper != planner.hyper  # re-fitted at least once
     est = planner.estimates[phones[0].mac]
-    assert np.hypot(est.east_m - phones[0].pos[0], est.north_m - phones[0].pos[1]) < 100.0
+    assert np.hypot(est.east_m - phones[0].pos[0], est.north_m - phones[0].pos[1]) < 60.0   # measured 15.8 m
 
 
 def test_same_seed_same_decisions():
@@ -181,7 +183,7 @@ def test_multi_device_variants_find_three(multi):
     print(multi, [f"{e:.0f}" for e in errs], t_done, planner.decisions[-1].reason)
     assert planner.decisions[-1].reason == "converged"
     assert all(planner.estimates[p.mac].converged for p in phones)
-    assert max(errs) < 100.0
+    assert max(errs) < 60.0   # measured 13-29 m (sequential), 15-26 m (max)
 
 
 def test_bad_inputs_are_rejected_and_counted_never_crash():
