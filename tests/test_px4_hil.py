@@ -25,6 +25,7 @@ from cosim.bridges.px4_hil import ALL_FIELDS, Px4HilBridge
 from cosim.bridges.sensors import SensorConfig, SensorSuite
 from cosim.bridges.world import world_from_scenario
 from cosim.scenario import load_scenario
+from tests.threads import CheckedThread
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = str(REPO / "scenarios" / "paper-single.yaml")
@@ -35,7 +36,8 @@ RATE = 250
 class Px4Peer(threading.Thread):
     """PX4's side. `policy(sensor, truth) -> (controls[16], mode)` or None to stay silent."""
 
-    def __init__(self, port: int, policy, max_sensors: int, request_truth_us: int | None = 4000):
+    def __init__(self, port: int, policy, max_sensors: int, request_truth_us: int | None = 4000,
+                 delays_s: dict[int, float] | None = None):
         super().__init__(daemon=True)
         self.port, self.policy, self.max_sensors = port, policy, max_sensors
         self.request_truth_us = request_truth_us
@@ -49,13 +51,21 @@ class Px4Peer(threading.Thread):
         self.acks: list = []
         self.error: BaseException | None = None
         self.inject: dict[int, bytes] = {}  # sensor index -> raw bytes to send before answering
+        self.delays_s = dict(delays_s or {})  # sensor index -> wall seconds to wait before answering it
+        self.backlog: list[int] = []  # per HIL_SENSOR: frames received and not answered yet when it came
+        self.answered = 0
         self.connect_attempts = 1
 
     def run(self):
         try:
             self._run()
-        except (OSError, ConnectionError) as exc:
+        except BaseException as exc:  # noqa: BLE001 - an assert here too: re-raised by run() below
             self.error = exc
+
+    def raise_error(self):
+        """Raise what ended the peer's thread (a failed check, a socket error), in the test."""
+        if self.error is not None:
+            raise self.error
 
     def _run(self):
         for attempt in range(self.connect_attempts):  # like simulator_mavlink: retry until we listen
@@ -97,6 +107,9 @@ class Px4Peer(threading.Thread):
                 elif t == "HIL_SENSOR":
                     self.sensors.append(m)
                     k = len(self.sensors) - 1
+                    self.backlog.append(k - self.answered)
+                    if k in self.delays_s:  # PX4 still booting, or a slow answer
+                        threading.Event().wait(self.delays_s[k])
                     if k in self.inject:
                         s.sendall(self.inject[k])
                     answer = self.policy(m, truth)
@@ -104,6 +117,7 @@ class Px4Peer(threading.Thread):
                         continue
                     controls, mode = answer
                     s.sendall(self.tx.hil_actuator_controls_encode(m.time_usec, controls, mode, 1).pack(self.tx))
+                    self.answered += 1
 
     def close(self):
         try:
@@ -167,6 +181,21 @@ def run(bridge, peer, frames):
         peer.join(timeout=5.0)
         peer.close()
         bridge.link.close()
+    peer.raise_error()
+
+
+def assert_lockstep(bridge, peer, n):
+    """Lock-step, whatever the peer's speed: every frame answered exactly once, sensor time
+    advancing by exactly one frame, and after the boot prefix (frames paced at real time
+    until the first answer came back) each frame sent only once the previous one was
+    answered - nothing outstanding when it arrives. Only boot-time answers may be stale."""
+    paced = bridge.stats.frames - bridge.stats.stepped
+    assert bridge.stats.frames == n and bridge.stats.controls == n and len(peer.sensors) == n
+    assert paced >= 1 and bridge.stats.stale_controls <= paced - 1
+    assert max(peer.backlog[paced:], default=0) == 0, peer.backlog[paced:paced + 20]
+    t = np.array([s.time_usec for s in peer.sensors])
+    assert np.all(np.diff(t) == 1_000_000 // RATE) and t[0] == 1_000_000 // RATE
+    return paced
 
 
 def test_throttle_up_raises_airspeed_in_lockstep():
@@ -175,21 +204,34 @@ def test_throttle_up_raises_airspeed_in_lockstep():
     n = 6 * RATE
     peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: trim.throttle_at_max_volts if k < 2 * RATE else 1.0), n)
     run(bridge, peer, n)
-    assert peer.error is None
     v = [airspeed_from(s) for s in peer.sensors]
     v_low = np.mean(v[RATE:2 * RATE])
     v_high = np.mean(v[-RATE:])
     assert 14.5 < v_low < 17.0 and v_high > v_low + 3.0
-    # lock-step: every frame answered exactly once, sensor time advances by exactly 1/RATE.
-    # PX4 boots on real-time-paced frames; the answers to paced frames sent before its first
-    # answer arrived come late once lock-step starts (how many depends on the machine's load),
-    # and only those may be stale. The boot phase is short: well under 0.1 s of frames.
-    paced = bridge.stats.frames - bridge.stats.stepped
-    assert bridge.stats.frames == n and bridge.stats.controls == n
-    assert 1 <= paced <= RATE // 10 and bridge.stats.stale_controls <= paced - 1
-    t = np.array([s.time_usec for s in peer.sensors])
-    assert np.all(np.diff(t) == 4000) and t[0] == 4000
+    assert_lockstep(bridge, peer, n)
     assert world.airframe.t_s == pytest.approx(math.floor(n * 120 / RATE) / 120, abs=1e-9)
+
+
+@pytest.mark.parametrize("delays_s", [{0: 0.15}, {0: 0.15, RATE: 0.15, RATE + 7: 0.3}])
+def test_lockstep_holds_with_a_peer_that_answers_150_ms_late(delays_s):
+    # PX4 answering its first frame 150 ms late (still booting: the bridge paces frames at
+    # real time meanwhile), and then, in lock-step, two answers late: the bridge waits for
+    # them, steps nothing ahead, and the flight is the same as with a prompt peer.
+    world, bridge = make_bridge()
+    trim = world.trim
+    n = 2 * RATE
+    peer = Px4Peer(bridge.link.port, attitude_hold(trim, lambda k: trim.throttle_at_max_volts), n, delays_s=delays_s)
+    run(bridge, peer, n)
+    paced = assert_lockstep(bridge, peer, n)
+    assert paced >= 0.15 * RATE - 2                      # the 150 ms of boot were paced at real time
+    prompt_world, prompt_bridge = make_bridge()
+    prompt = Px4Peer(prompt_bridge.link.port, attitude_hold(trim, lambda k: trim.throttle_at_max_volts), n)
+    run(prompt_bridge, prompt, n)
+    assert_lockstep(prompt_bridge, prompt, n)
+    assert world.airframe.t_s == prompt_world.airframe.t_s
+    # Same frames, answered in lock-step after the boot: the late peer's flight differs only by
+    # its longer boot (controls held at the first answer's); it still flies level.
+    assert abs(world.state.up_m - prompt_world.state.up_m) < 3.0
 
 
 def test_elevon_roll_demand_rolls_right_then_left():
@@ -267,7 +309,7 @@ def test_nan_controls_are_counted_and_the_world_steps_safely(caplog):
     peer = Px4Peer(bridge.link.port, policy, n)
     run(bridge, peer, n)
     assert bridge.stats.bad_controls == n - RATE // 5
-    assert bridge.stats.frames == n and bridge.stats.stepped >= n - RATE // 10  # the world kept stepping
+    assert_lockstep(bridge, peer, n)                                # the world kept stepping
     assert "non-finite" in caplog.text
     assert world.state.motor_current_a < 0.3  # throttle forced to zero
     assert all(math.isfinite(s.xacc) for s in peer.sensors)
@@ -360,12 +402,12 @@ def test_cosim_hil_px4_end_to_end_run_folder(tmp_path):
     rc: list[int] = []
     argv = ["hil", "px4", SCENARIO, "--set", "wind.turbulence=none", "--airborne", "--port", str(port),
             "--duration", "1.0", "--connect-timeout", "20", "--out", str(out)]
-    thread = threading.Thread(target=lambda: rc.append(cosim_main(argv)), daemon=True)
+    thread = CheckedThread(lambda: rc.append(cosim_main(argv)))
     thread.start()
     peer = Px4Peer(port, lambda m, t: ([0.0, 0.0, 0.6] + [0.0] * 13, ARMED), 10_000)
     peer.connect_attempts = 400  # bounded: 20 s while the CLI builds the world
     peer.start()
-    thread.join(timeout=30.0)
+    thread.join_checked(30.0)
     peer.close()
     assert rc == [0]
     summary = json.loads((out / "summary.json").read_text())
@@ -427,7 +469,7 @@ def test_px4_restart_resets_the_world_and_lockstep_resumes(tmp_path):
         first.join(timeout=10.0)
         first.close()  # PX4 SITL stopped ...
         second.start()  # ... and started again
-    t = threading.Thread(target=relay, daemon=True)
+    t = CheckedThread(relay)
     t.start()
     try:
         bridge.serve(max_frames=250, connect_timeout_s=10.0, reconnect=True,
@@ -437,6 +479,9 @@ def test_px4_restart_resets_the_world_and_lockstep_resumes(tmp_path):
         second.close()
         bridge.link.close()
         track.close()
+    t.join_checked(0.0)
+    first.raise_error()   # (the second peer is cut off by the bridge's close: a socket error is its end)
+    assert not isinstance(second.error, AssertionError), second.error
     assert bridge.stats.restarts == 1 and world.resets == 1
     assert second.sensors[0].time_usec == 4000  # the new PX4 starts from a fresh clock
     t2 = np.array([s.time_usec for s in second.sensors])

@@ -22,6 +22,7 @@ from cosim.geo import GeoOrigin
 from cosim.onboard.mavlink.transport import open_url
 from cosim.sim.mavlink.endpoint import MavlinkVehicle, run_realtime
 from cosim.sim.flight.vehicle import Vehicle
+from tests.threads import CheckedThread
 
 ORIGIN = GeoOrigin(46.5, 6.6, 400.0)
 SPEEDUP = 40.0
@@ -41,20 +42,12 @@ def served_vehicle():
     mv = MavlinkVehicle(vehicle, None, np.random.default_rng(9))
     port = free_udp_port()
     stop = threading.Event()
-    errors = []
-
-    def serve():
-        try:
-            run_realtime(mv, open_url(f"udpin:127.0.0.1:{port}"), speedup=SPEEDUP, duration_s=SIM_SECONDS, stop=stop.is_set)
-        except Exception as exc:  # surfaced by the test below
-            errors.append(exc)
-
-    thread = threading.Thread(target=serve, daemon=True)
+    thread = CheckedThread(run_realtime, mv, open_url(f"udpin:127.0.0.1:{port}"), speedup=SPEEDUP,
+                           duration_s=SIM_SECONDS, stop=stop.is_set)
     thread.start()
     yield port, vehicle
     stop.set()
-    thread.join(timeout=10.0)
-    assert not errors, errors
+    thread.join_checked(10.0)   # an error in the vehicle thread fails the test
 
 
 def test_pymavlink_client_over_udp_sets_guided_and_the_aircraft_circles(served_vehicle, monkeypatch):
@@ -147,8 +140,8 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
     mv.add_hook(watch)
     port = free_udp_port()
     stop = threading.Event()
-    thread = threading.Thread(target=run_realtime, args=(mv, open_url(f"udpin:127.0.0.1:{port}")),
-                              kwargs={"speedup": SPEEDUP, "duration_s": 1200.0, "stop": stop.is_set}, daemon=True)
+    thread = CheckedThread(run_realtime, mv, open_url(f"udpin:127.0.0.1:{port}"),
+                           speedup=SPEEDUP, duration_s=1200.0, stop=stop.is_set)
     thread.start()
     deadline = time.monotonic() + GUARD_WALL_S
     while mv.transport is None and time.monotonic() < deadline:
@@ -166,7 +159,7 @@ def test_mavproxy_sets_guided_and_repositions_with_a_radius(tmp_path):
         stop.set()
         proc.terminate()
         out = proc.communicate(timeout=20)[0].decode(errors="replace")
-        thread.join(timeout=10.0)
+        thread.join_checked(10.0)                  # an error in the vehicle thread (or its hook) fails here
     assert "DO_REPOSITION: ACCEPTED" in out, out[-2000:]
     assert f"Received {len(vehicle.autopilot.params)} parameters" in out      # the parameter protocol
     assert "FTP: request timed out" not in out                           # answered, not ignored
@@ -188,8 +181,8 @@ def test_onboard_link_over_tcp_with_the_blocking_helpers():
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     stop = threading.Event()
-    thread = threading.Thread(target=run_realtime, args=(mv, open_url(f"tcpin:127.0.0.1:{port}")),
-                              kwargs={"speedup": 10.0, "duration_s": 600.0, "stop": stop.is_set}, daemon=True)
+    thread = CheckedThread(run_realtime, mv, open_url(f"tcpin:127.0.0.1:{port}"),
+                           speedup=10.0, duration_s=600.0, stop=stop.is_set)
     thread.start()
     deadline = time.monotonic() + GUARD_WALL_S
     while mv.transport is None and time.monotonic() < deadline:
@@ -208,6 +201,6 @@ def test_onboard_link_over_tcp_with_the_blocking_helpers():
     finally:
         link.close()
         stop.set()
-        thread.join(timeout=10.0)
+        thread.join_checked(10.0)
     assert mv.autopilot.target_en == pytest.approx((400.0, 400.0), abs=0.1)
     assert int(mv.autopilot.mode) == 15                                   # GUIDED
