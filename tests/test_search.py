@@ -21,6 +21,7 @@ from cosim.onboard.mavlink.transport import open_url
 from cosim.sim.mavlink.endpoint import run_realtime
 from cosim.world import World
 from tests.test_cosim import SMALL
+from tests.threads import CheckedThread
 
 
 def free_udp_port() -> int:
@@ -54,7 +55,10 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
         thread.join(timeout=10.0)
     assert not errors, errors
     assert summary["vehicle"] == "ardupilot"
-    assert summary["terminated"] in ("converged", "budget"), summary["failures"]
+    # The search itself ended on its own rule; the run ended back over home, or at the hang
+    # guard (--max-wall) if the machine was slow during the return: that is told apart.
+    assert summary["search_ended"] in ("converged", "budget"), summary["failures"]
+    assert summary["terminated"] in (summary["search_ended"], "max_wall"), summary["failures"]
     assert summary["devices"], "the mission heard and estimated the phone"
     dev = summary["devices"][0]
     assert dev["mac"] == "3c:28:6d:00:00:01" and dev["n_frames"] >= 5
@@ -79,6 +83,29 @@ def test_search_against_the_served_vehicle_over_udp(tmp_path):
     speeds = [m for m in tlog_messages(tmp_path / "out" / "flight.tlog")
               if m.get_type() == "COMMAND_LONG" and m.command == mavlink2.MAV_CMD_DO_CHANGE_SPEED]
     assert speeds and all(m.param2 == pytest.approx(scenario.flight.airspeed_mps) for m in speeds)
+
+
+def test_a_wall_clock_stop_is_its_own_ending_not_the_budget(tmp_path):
+    p = tmp_path / "small.yaml"
+    p.write_text(SMALL)
+    scenario = load_scenario(p, ["budget.search_s=240"])
+    world = World(scenario)
+    port = free_udp_port()
+    stop = threading.Event()
+    thread = CheckedThread(run_realtime, world.mav, open_url(f"udpin:127.0.0.1:{port}"), speedup=40.0,
+                           duration_s=900.0, stop=stop.is_set)
+    thread.start()
+    try:
+        summary = run_search(scenario, f"udpout:127.0.0.1:{port}", f"sim:{p}", tmp_path / "out",
+                             connect_timeout_s=10.0, max_wall_s=1.0)
+    finally:
+        stop.set()
+        thread.join_checked(10.0)
+    # One wall second is 40 s of simulated flight: the vehicle is still getting ready or
+    # taking off, far from its 240 s search budget.
+    assert summary["terminated"] == "max_wall" and summary["search_ended"] is None
+    assert summary["failures"][-1].startswith("stopped after --max-wall 1 s (phase ")
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["terminated"] == "max_wall"
 
 
 def tlog_messages(path):

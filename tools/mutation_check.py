@@ -44,6 +44,7 @@ import os
 import platform
 import random
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -56,7 +57,8 @@ REPO = Path(__file__).resolve().parent.parent
 
 # module key -> (file, functions to mutate or None for all, test files that pin it)
 MODULES: dict[str, tuple[str, tuple[str, ...] | None, tuple[str, ...]]] = {
-    "gp": ("cosim/onboard/locate/gp.py", None, ("tests/test_gp.py", "tests/test_acquisition.py")),
+    "gp": ("cosim/onboard/locate/gp.py", None, ("tests/test_gp.py", "tests/test_acquisition.py",
+                                                "tests/test_gp.py::test_mle_recovers_the_generating_hyperparameters")),
     "bayes": ("cosim/onboard/locate/bayes.py", None, ("tests/test_bayes.py",)),
     "acquisition": ("cosim/onboard/locate/acquisition.py", None, ("tests/test_acquisition.py", "tests/test_gp.py")),
     "planner": ("cosim/onboard/locate/planner.py", None, ("tests/test_planner.py",)),
@@ -256,16 +258,28 @@ def _pytest(workdir: Path, tests, timeout_s: float) -> tuple[str, float, str]:
     env = dict(os.environ, PYTHONPATH=str(workdir), PYTHONDONTWRITEBYTECODE="1", OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
     tests = [t for t in tests if (workdir / t.split("::")[0]).exists()]
-    cmd = ["nice", "-n", "10", sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
-           "-p", "no:randomly", "--timeout", str(int(timeout_s) + 5), *tests]
+    # A test named after its own file (file::name) runs last: it is slow, and most mutants
+    # fail a quicker test first (-x stops there).
+    last = [t for t in tests if "::" in t]
+    first = [t for t in tests if "::" not in t]
+    deselect = [a for t in last for a in ("--deselect", t)]
+    base = ["nice", "-n", "10", sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
+            "--timeout", str(int(timeout_s) + 5)]
+    cmd = base + deselect + first
+    if last:  # the quick tests first, then (only if they pass) the slow ones
+        cmd = ["sh", "-c", " ".join(cmd) + " && " + " ".join(base + last)]
     t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=workdir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)  # its own group: a timeout ends all of it
     try:
-        r = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True, timeout=timeout_s)
+        out, _ = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
         return "timeout", time.perf_counter() - t0, ""
     dt = time.perf_counter() - t0
-    failed = [l.split(" ")[1] for l in r.stdout.splitlines() if l.startswith(("FAILED ", "ERROR "))]
-    return ("passed" if r.returncode == 0 else "failed"), dt, (failed[0] if failed else r.stdout[-300:])
+    failed = [l.split(" ")[1] for l in out.splitlines() if l.startswith(("FAILED ", "ERROR "))]
+    return ("passed" if proc.returncode == 0 else "failed"), dt, (failed[0] if failed else out[-300:])
 
 
 class Worker:
@@ -287,6 +301,19 @@ def _pool(n: int, tmp: Path) -> list[Worker]:
     return [Worker(tmp / f"w{i}") for i in range(n)]
 
 
+def _on_workers(workers: list[Worker], jobs: list, fn) -> list:
+    """fn(worker, job) for each job; worker w takes jobs w, w + n, ... so that a worker's
+    copy of the repository is never used by two threads at once. Results in job order."""
+    n = len(workers)
+    with ThreadPoolExecutor(n) as ex:
+        futures = [ex.submit(lambda w: [fn(workers[w], job) for job in jobs[w::n]], w) for w in range(n)]
+        per_worker = [f.result() for f in futures]
+    out = [None] * len(jobs)
+    for w, results in enumerate(per_worker):
+        out[w::n] = results
+    return out
+
+
 def run_named(workers: list[Worker]) -> dict:
     jobs = []
     for name, path, old, new, tests in NAMED:
@@ -296,15 +323,14 @@ def run_named(workers: list[Worker]) -> dict:
             continue
         jobs.append((name, (path, source.replace(old, new), tests), None))
 
-    def go(i_job):
-        i, (name, spec, error) = i_job
+    def go(worker, job):
+        name, spec, error = job
         if spec is None:
             return {"mutation": name, "result": "not applied", "detail": error}
-        status, dt, detail = workers[i % len(workers)].run(*spec, timeout_s=600)
+        status, dt, detail = worker.run(*spec, timeout_s=600)
         return {"mutation": name, "result": "killed" if status != "passed" else "SURVIVED",
                 "failing_test": detail if status == "failed" else status, "seconds": round(dt, 1)}
-    with ThreadPoolExecutor(len(workers)) as ex:
-        results = list(ex.map(go, enumerate(jobs)))
+    results = _on_workers(workers, jobs, go)
     return {"named_mutations": results, "killed": sum(r["result"] == "killed" for r in results),
             "total": len(results)}
 
@@ -318,27 +344,27 @@ def run_modules(workers: list[Worker], modules, per_module: int, seed: int) -> d
         rng = random.Random(f"{seed}:{key}")
         chosen = sorted(rng.sample(mutants, min(per_module, len(mutants))), key=lambda mt: mt[0].line) \
             if per_module > 0 else mutants
-        source = (REPO / path).read_text()
-        lines = source.splitlines(keepends=True)
-        status, dt, detail = workers[0].run(path, source, tests, timeout_s=900)
+        baseline[key] = {"n_mutants": len(mutants), "sampled": len(chosen)}
+        queue.append((key, path, tests, chosen))
+    # The unmutated code first: its tests must pass, and their time sets each mutant's timeout.
+    clean = _on_workers(workers, queue, lambda w, job: w.run(job[1], (REPO / job[1]).read_text(), job[2], 900))
+    jobs = []
+    for (key, path, tests, chosen), (status, dt, detail) in zip(queue, clean):
         if status != "passed":
             raise SystemExit(f"mutation_check: the clean tests of {key} do not pass ({detail}): fix them first")
-        baseline[key] = {"n_mutants": len(mutants), "sampled": len(chosen), "clean_run_s": round(dt, 1)}
+        baseline[key]["clean_run_s"] = round(dt, 1)
+        source = (REPO / path).read_text()
+        lines = source.splitlines(keepends=True)
         for m, text in chosen:
-            queue.append((m, apply(source, lines, m, text), tests, 3.0 * dt + 20.0))
+            jobs.append((m, apply(source, lines, m, text), tests, 3.0 * dt + 20.0))
 
-    def go(i_job):
-        i, (m, mutated, tests, timeout_s) = i_job
-        status, dt, detail = workers[i % len(workers)].run(m.path, mutated, tests, timeout_s)
+    def go(worker, job):
+        m, mutated, tests, timeout_s = job
+        status, dt, detail = worker.run(m.path, mutated, tests, timeout_s)
+        print(f"{status:8s} {dt:6.1f} s  {m.label()}  {detail if status == 'failed' else ''}",
+              file=sys.stderr, flush=True)
         return m, status, dt, detail
-    results = []
-    with ThreadPoolExecutor(len(workers)) as ex:
-        # Worker i takes jobs i, i+n, ...: a worker is never used by two threads at once.
-        futures = [ex.submit(lambda js: [go(j) for j in js], [(w, job) for k, job in enumerate(queue)
-                                                              if k % len(workers) == w])
-                   for w in range(len(workers))]
-        for f in futures:
-            results.extend(f.result())
+    results = _on_workers(workers, jobs, go)
     per_module = {}
     for key in modules:
         rs = [r for r in results if r[0].module == key]

@@ -163,6 +163,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     link.add_hook(tlog.record)
     logs = MissionLogs(out_dir)
     wall0 = time.monotonic()
+    wall_stopped = False
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
@@ -173,6 +174,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
                 mission.failures.append(f"stopped after --max-wall {max_wall_s:g} s (phase {mission.phase})")
                 say(mission.failures[-1])
+                wall_stopped = True
                 break
             time.sleep(POLL_PERIOD_S)
     finally:
@@ -187,7 +189,10 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
-        "terminated": mission.terminated or "stopped",  # stopped: --max-wall ended it first
+        # max_wall: the wall clock (--max-wall) ended the run before the mission finished, whatever
+        # ended the search itself (search_ended: converged, budget, ... or None if it was still on).
+        "terminated": "max_wall" if wall_stopped else mission.terminated,
+        "search_ended": mission.terminated,
         "devices": devices,
         **mission_status(mission),
         "mavlink": {"sent": link.sent, "received": link.received},
