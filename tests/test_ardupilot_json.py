@@ -24,6 +24,7 @@ from cosim.bridges.errors import BridgeError
 from cosim.bridges.mapping import default_mapping
 from cosim.bridges.world import world_from_scenario
 from cosim.scenario import load_scenario
+from tests.threads import CheckedThread
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = str(REPO / "scenarios" / "paper-single.yaml")
@@ -62,6 +63,7 @@ class SitlPeer:
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(3.0)
         self.addr = ("127.0.0.1", port)
+        self.last_count = 0  # the highest frame_count sent
 
     @staticmethod
     def packet(count: int, pwm, rate: int = RATE) -> bytes:
@@ -70,6 +72,8 @@ class SitlPeer:
         return struct.pack("<HHI32H", 29569, rate, count, *pwm)
 
     def send(self, data: bytes) -> None:
+        if len(data) >= 8:
+            self.last_count = max(self.last_count, struct.unpack_from("<I", data, 4)[0])
         self.sock.sendto(data, self.addr)
 
     def exchange(self, count: int, pwm, rate: int = RATE) -> tuple[dict, str]:
@@ -97,21 +101,36 @@ class SitlPeer:
 def rig():
     world = world_from_scenario(load_scenario(SCENARIO, CALM), airborne=True)
     bridge = ArduPilotJsonBridge(world, default_mapping("ardupilot"), port=0)
-    errors: list[BaseException] = []
+    ending = threading.Event()
+
+    def end_of_test(_world):
+        if ending.is_set():
+            raise _EndOfTest
 
     def run():
+        # The idle timeout is a hang guard only: a test that takes its time between frames
+        # (a loaded machine) must not see the bridge give up. The test's end stops it.
         try:
-            bridge.serve(idle_timeout_s=1.0, max_frames=100_000)
-        except BridgeError as exc:  # the peer stopped: expected at the end of each test
-            errors.append(exc)
+            bridge.serve(idle_timeout_s=60.0, max_frames=100_000, on_frame=end_of_test)
+        except _EndOfTest:
+            pass
 
-    thread = threading.Thread(target=run, daemon=True)
+    thread = CheckedThread(run)
     thread.start()
     peer = SitlPeer(bridge.port)
     yield world, bridge, peer
-    peer.close()
-    thread.join(timeout=5.0)
-    bridge.close()
+    ending.set()
+    if thread.is_alive():  # one more frame, answered, then the bridge stops
+        peer.send(peer.packet(peer.last_count + 1, [1500] * 16))
+    try:
+        thread.join_checked(10.0)
+    finally:
+        peer.close()
+        bridge.close()
+
+
+class _EndOfTest(Exception):
+    """Raised in the bridge's on_frame to end a rig's serve() at the end of its test."""
 
 
 def pwm_of(v: float) -> int:
