@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import itertools
 import json
 import os
 import platform
@@ -335,7 +336,7 @@ def run_named(workers: list[Worker]) -> dict:
             "total": len(results)}
 
 
-def run_modules(workers: list[Worker], modules, per_module: int, seed: int) -> dict:
+def run_modules(workers: list[Worker], modules, per_module: int, seed: int, only: set[str] | None = None) -> dict:
     queue = []
     baseline = {}
     for key in modules:
@@ -344,6 +345,10 @@ def run_modules(workers: list[Worker], modules, per_module: int, seed: int) -> d
         rng = random.Random(f"{seed}:{key}")
         chosen = sorted(rng.sample(mutants, min(per_module, len(mutants))), key=lambda mt: mt[0].line) \
             if per_module > 0 else mutants
+        if only is not None:  # --rerun: these mutants only (labels of an earlier run's survivors)
+            chosen = [mt for mt in mutants if mt[0].label() in only]
+            if not chosen:
+                continue
         baseline[key] = {"n_mutants": len(mutants), "sampled": len(chosen)}
         queue.append((key, path, tests, chosen))
     # The unmutated code first: its tests must pass, and their time sets each mutant's timeout.
@@ -355,8 +360,9 @@ def run_modules(workers: list[Worker], modules, per_module: int, seed: int) -> d
         baseline[key]["clean_run_s"] = round(dt, 1)
         source = (REPO / path).read_text()
         lines = source.splitlines(keepends=True)
-        for m, text in chosen:
-            jobs.append((m, apply(source, lines, m, text), tests, 3.0 * dt + 20.0))
+        jobs.append([(m, apply(source, lines, m, text), tests, 3.0 * dt + 20.0) for m, text in chosen])
+    # Round robin over the modules: an interrupted run has seen every module alike.
+    jobs = [job for group in itertools.zip_longest(*jobs) for job in group if job is not None]
 
     def go(worker, job):
         m, mutated, tests, timeout_s = job
@@ -366,7 +372,7 @@ def run_modules(workers: list[Worker], modules, per_module: int, seed: int) -> d
         return m, status, dt, detail
     results = _on_workers(workers, jobs, go)
     per_module = {}
-    for key in modules:
+    for key in (k for k in modules if k in baseline):
         rs = [r for r in results if r[0].module == key]
         killed = [r for r in rs if r[1] != "passed"]
         per_module[key] = dict(baseline[key], killed=len(killed), survived=len(rs) - len(killed),
@@ -386,6 +392,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--named", action="store_true", help="run the seven bugs of issue 17 instead")
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    ap.add_argument("--rerun", metavar="JSON", help="run only the survivors listed in an earlier run's output")
     args = ap.parse_args(argv)
     modules = [m for m in args.modules.split(",") if m]
     unknown = [m for m in modules if m not in MODULES]
@@ -398,9 +405,19 @@ def main(argv=None) -> int:
                 print(m.label())
         return 0
     t0 = time.perf_counter()
+    # kill PID: end like Ctrl-C, so that the workers' copies are removed.
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     with tempfile.TemporaryDirectory(prefix="mutation_check_") as tmp:
         workers = _pool(max(1, args.workers), Path(tmp))
-        out = run_named(workers) if args.named else run_modules(workers, modules, args.per_module, args.seed)
+        only = None
+        if args.rerun:
+            try:
+                earlier = json.loads(Path(args.rerun).read_text())
+                only = {label for m in earlier["modules"].values() for label in m["survivors"]}
+            except (OSError, ValueError, KeyError, TypeError) as exc:
+                print(f"mutation_check: --rerun {args.rerun}: not an earlier run's JSON ({exc})", file=sys.stderr)
+                return 2
+        out = run_named(workers) if args.named else run_modules(workers, modules, args.per_module, args.seed, only)
     out.update(wall_s=round(time.perf_counter() - t0, 1), workers=args.workers, seed=args.seed,
                per_module_sample=args.per_module, machine=f"{platform.node()} {os.cpu_count()} cpu",
                date=time.strftime("%Y-%m-%d", time.gmtime()))
