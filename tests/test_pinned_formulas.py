@@ -83,9 +83,13 @@ def test_decode_follows_the_faded_power_of_each_frame():
 
 # -- position filter ---------------------------------------------------------
 
-@pytest.mark.parametrize("pos_sigma, vel_sigma, accel, dt", [(2.5, 0.3, 3.0, 0.2), (1.2, 0.5, 0.7, 0.25)])
+@pytest.mark.parametrize("pos_sigma, vel_sigma, accel, dt", [(2.5, 0.3, 3.0, 0.2), (1.2, 0.5, 0.7, 0.25),
+                                                             ("defaults", None, None, None)])
 def test_filter_steady_state_covariance_is_the_riccati_solution(pos_sigma, vel_sigma, accel, dt):
-    nf = NavFilter(pos_sigma_m=pos_sigma, vel_sigma_mps=vel_sigma, accel_noise_mps2=accel)
+    if pos_sigma == "defaults":  # the filter the mission builds: GPS 2.5 m, 0.3 m/s, 3 m/s^2 manoeuvres, 5 Hz
+        nf, (pos_sigma, vel_sigma, accel, dt) = NavFilter(), (2.5, 0.3, 3.0, 0.2)
+    else:
+        nf = NavFilter(pos_sigma_m=pos_sigma, vel_sigma_mps=vel_sigma, accel_noise_mps2=accel)
     rng = np.random.default_rng(4)
     for k in range(400):
         nf.add_fix(k * dt, rng.normal(0, 3, 3), rng.normal(0, 0.3, 3))
@@ -153,3 +157,47 @@ def test_overshoot_guard_turns_back_three_seconds_of_flight_past_b(vg):
     assert 0.0 < accel(2.9) < 0.1 * full
     assert abs(accel(3.1)) == pytest.approx(full, rel=1e-6)
     assert abs(accel(10.0)) == pytest.approx(full, rel=1e-6)
+
+
+# -- TECS ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("omega", [None, 1.0])
+def test_tecs_speed_filter_is_second_order_complementary_at_its_crossover(omega):
+    # A 1 m/s step in the measured airspeed with no measured acceleration: the estimate
+    # follows X/U = (sqrt(2) w s + w^2) / (s^2 + sqrt(2) w s + w^2) (ArduPilot's TECS
+    # _update_speed; w = 2 rad/s by default), here against scipy's step response.
+    from scipy.signal import lti
+    from cosim.sim.flight.tecs import Tecs, TecsGains
+
+    gains = TecsGains() if omega is None else TecsGains(speed_filter_omega_radps=omega)
+    w = gains.speed_filter_omega_radps
+    assert omega is not None or w == 2.0
+    tecs = Tecs(gains)
+    dt, pitch = 1e-3, 0.05
+    accel_x = l1.GRAVITY_MPS2 * math.sin(pitch)          # level, unaccelerated: f_x = g sin(theta)
+    tecs.update(dt, 100.0, 0.0, 15.0, accel_x, pitch, 0.0, 100.0, 15.0, 12.0, 25.0)   # initialises at 15 m/s
+    est = []
+    for _ in range(3000):
+        tecs.update(dt, 100.0, 0.0, 16.0, accel_x, pitch, 0.0, 100.0, 15.0, 12.0, 25.0)
+        est.append(tecs.airspeed_est_mps - 15.0)
+    t = dt * np.arange(1, 3001)
+    _, ref = lti([math.sqrt(2.0) * w, w * w], [1.0, math.sqrt(2.0) * w, w * w]).step(T=t)
+    assert np.max(np.abs(np.array(est) - ref)) < 0.01
+
+
+def test_position_between_fixes_is_the_constant_velocity_prediction():
+    nf = NavFilter()
+    rng = np.random.default_rng(8)
+    for k in range(50):
+        nf.add_fix(0.2 * k, np.array([16.0 * 0.2 * k, 0.0, 80.0]) + rng.normal(0, 2.5, 3),
+                   np.array([16.0, 0.0, 0.0]) + rng.normal(0, 0.3, 3))
+    assert nf.n_fixes == 50                                       # (filters the pending fixes)
+    x = nf.kf.x.copy()                                            # the filtered state at the last fix, t = 9.8 s
+    for dt in (0.0, 0.07, 0.15, 1.3):
+        p = nf.position_at(9.8 + dt)
+        assert p.shape == (3,)
+        assert p == pytest.approx(x[:3] + dt * x[3:], abs=1e-9)
+    assert nf.velocity_at(9.9) == pytest.approx(x[3:], abs=1e-12)
+    # before the first fix: the first fix's state, propagated backwards
+    first = nf._xs[0]
+    assert nf.position_at(-0.5) == pytest.approx(first[:3] - 0.5 * first[3:], abs=1e-9)

@@ -40,6 +40,9 @@ def test_speed_weights_give_speed_priority_when_underspeed():
     assert speed_weights(1.0, False) == (1.0, 1.0)
     assert speed_weights(0.0, False) == (1.0, 0.0)
     assert speed_weights(1.0, True) == (0.0, 1.0)
+    # TECS_SPDWEIGHT is clamped to [0, 2] (2: speed only, pitch ignores height)
+    assert speed_weights(3.0, False) == (0.0, 1.0) and speed_weights(-1.0, False) == (1.0, 0.0)
+    assert speed_weights(1.5, False) == (0.5, 1.0)
 
 
 def test_holds_height_and_speed_and_finds_the_trim_throttle():

@@ -74,7 +74,7 @@ MODULES: dict[str, tuple[str, tuple[str, ...] | None, tuple[str, ...]]] = {
                  "shadowing_db", "mean_power_dbm", "receive"),
                 ("tests/test_pinned_formulas.py", "tests/test_radio.py")),
     "l1": ("cosim/sim/flight/l1.py", None, ("tests/test_pinned_formulas.py", "tests/test_l1.py")),
-    "tecs": ("cosim/sim/flight/tecs.py", None, ("tests/test_tecs.py",)),
+    "tecs": ("cosim/sim/flight/tecs.py", None, ("tests/test_pinned_formulas.py", "tests/test_tecs.py")),
 }
 
 # The seven bugs issue 17 found the suite blind to: (name, file, text, replacement, tests).
@@ -113,6 +113,9 @@ class Mutant:
     end: tuple[int, int]
 
     def label(self) -> str:
+        return f"{self.path}:{self.line}:{self.start[1]} [{self.op}] {self.before} -> {self.after}"
+
+    def short_label(self) -> str:  # without the column (the first runs' labels)
         return f"{self.path}:{self.line} [{self.op}] {self.before} -> {self.after}"
 
 
@@ -346,7 +349,7 @@ def run_modules(workers: list[Worker], modules, per_module: int, seed: int, only
         chosen = sorted(rng.sample(mutants, min(per_module, len(mutants))), key=lambda mt: mt[0].line) \
             if per_module > 0 else mutants
         if only is not None:  # --rerun: these mutants only (labels of an earlier run's survivors)
-            chosen = [mt for mt in mutants if mt[0].label() in only]
+            chosen = [mt for mt in mutants if mt[0].label() in only or mt[0].short_label() in only]
             if not chosen:
                 continue
         baseline[key] = {"n_mutants": len(mutants), "sampled": len(chosen)}
