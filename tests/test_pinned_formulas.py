@@ -46,7 +46,7 @@ def test_channel_rssi_against_a_hand_computation_near_and_far():
     params = ChannelParams(shadowing_sigma_db=0.0, fast_fading_sigma_db=0.0)
     ch = LogDistanceChannel(params, AREA, 1, np.random.default_rng(0))
     tx = np.array([500.0, 500.0, 1.5])
-    d = np.array([0.4, 0.9, 3.0, 60.0, 400.0, 900.0])          # slant distances, m (the first two under 1 m)
+    d = np.array([0.4, 0.9, 3.0, 60.0, 400.0, 900.0, 2566.0])  # slant distances, m (the first two under 1 m)
     rx = tx + np.column_stack([np.zeros_like(d), d, np.zeros_like(d)])
     mean = ch.mean_power_dbm(0, tx, rx, 20.0)
     hand = np.array([_hand_power_dbm(20.0, x) for x in d])
@@ -57,6 +57,7 @@ def test_channel_rssi_against_a_hand_computation_near_and_far():
     assert rssi.tolist() == with_noise.astype(int).tolist()
     assert rssi.tolist()[:5] == [-20, -20, -30, -59, -77] and rssi[5] == -85  # hand: -84.99 signal + -101 noise
     assert heard[:5].all()
+    assert rssi[6] == -94 and not heard[6]   # -95.0 dBm of signal on the -101 dBm floor reads -94, unheard
 
 
 def test_decode_follows_the_faded_power_of_each_frame():
@@ -201,3 +202,33 @@ def test_position_between_fixes_is_the_constant_velocity_prediction():
     # before the first fix: the first fix's state, propagated backwards
     first = nf._xs[0]
     assert nf.position_at(-0.5) == pytest.approx(first[:3] - 0.5 * first[3:], abs=1e-9)
+
+
+def test_l1_guidance_depends_only_on_positions_relative_to_the_leg():
+    # The same geometry anywhere in the area: the same demand and cross-track error.
+    args = dict(vel_e_mps=3.0, vel_n_mps=15.0, yaw_rad=0.2, period_s=15.0, damping=0.75)
+    for e, n in ((-40.0, 300.0), (25.0, 1080.0), (-600.0, -400.0)):       # on, past B, behind A
+        ref = l1.waypoint_lateral_accel(e, n, a_east_m=0.0, a_north_m=0.0, b_east_m=100.0, b_north_m=1000.0, **args)
+        for de, dn in ((300.0, -200.0), (-1234.5, 987.0)):
+            got = l1.waypoint_lateral_accel(e + de, n + dn, a_east_m=de, a_north_m=dn, b_east_m=100.0 + de,
+                                            b_north_m=1000.0 + dn, **args)
+            assert got == pytest.approx(ref, abs=1e-9)
+        ref_c = l1.loiter_lateral_accel(e, n, centre_east_m=0.0, centre_north_m=0.0, radius_m=80.0, direction=-1, **args)
+        got_c = l1.loiter_lateral_accel(e + 300.0, n - 200.0, centre_east_m=300.0, centre_north_m=-200.0, radius_m=80.0,
+                                        direction=-1, **args)
+        assert got_c[0] == pytest.approx(ref_c[0], abs=1e-9) and got_c[1] == ref_c[1]
+
+
+def test_tecs_declares_underspeed_below_90_percent_of_the_minimum_at_full_throttle():
+    from cosim.sim.flight.tecs import Tecs, TecsGains
+
+    def run(tas_mps, seconds=8.0):
+        tecs = Tecs(TecsGains())
+        dt, pitch = 0.02, 0.0
+        for _ in range(int(seconds / dt)):  # 20 m/s and 50 m higher asked for: the throttle runs to its stop
+            tecs.update(dt, 100.0, 0.0, tas_mps, 0.0, pitch, 0.0, 150.0, 20.0, 12.0, 25.0)
+        return tecs
+    slow = run(10.0)                      # < 0.9 x 12 m/s
+    assert slow.throttle >= 0.95 * TecsGains().thr_max and slow.underspeed
+    assert not run(11.0).underspeed       # below the minimum, above 90 % of it: not yet
+    assert not run(12.5).underspeed
