@@ -232,3 +232,50 @@ def test_tecs_declares_underspeed_below_90_percent_of_the_minimum_at_full_thrott
     assert slow.throttle >= 0.95 * TecsGains().thr_max and slow.underspeed
     assert not run(11.0).underspeed       # below the minimum, above 90 % of it: not yet
     assert not run(12.5).underspeed
+
+
+def test_smoothed_position_is_the_hermite_curve_through_the_rts_states():
+    nf = NavFilter()
+    rng = np.random.default_rng(3)
+    for k in range(21):  # a 16 m/s turn at 5 Hz
+        t = 0.2 * k
+        p = np.array([200.0 * math.sin(0.08 * t), 200.0 * (1 - math.cos(0.08 * t)), 80.0])
+        v = np.array([16.0 * math.cos(0.08 * t), 16.0 * math.sin(0.08 * t), 0.0])
+        nf.add_fix(t, p + rng.normal(0, 2.5, 3), v + rng.normal(0, 0.3, 3))
+    xs = nf.smooth()
+    assert xs.shape == (21, 6) and not np.allclose(xs[:-1], np.array(nf._xs)[:-1])   # RTS moved the past
+    for t in (1.03, 2.5, 3.77):
+        k = int(t // 0.2 + 1e-9)
+        h, s = 0.2, (t - 0.2 * k) / 0.2
+        a, b = xs[k], xs[k + 1]
+        hand = ((2 * s**3 - 3 * s**2 + 1) * a[:3] + (s**3 - 2 * s**2 + s) * h * a[3:]
+                + (-2 * s**3 + 3 * s**2) * b[:3] + (s**3 - s**2) * h * b[3:])
+        assert nf.smoothed_position_at(t) == pytest.approx(hand, abs=1e-9)
+    assert nf.smoothed_position_at(2.0) == pytest.approx(xs[10][:3], abs=1e-9)
+    assert nf.smoothed_position_at(4.5) == pytest.approx(xs[20][:3] + 0.5 * xs[20][3:], abs=1e-9)
+
+
+def test_smoothing_a_short_history():
+    one = NavFilter()
+    one.add_fix(0.0, [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+    assert one.smooth().shape == (1, 6)
+    assert one.smoothed_position_at(0.5) == pytest.approx([3.0, 4.5, 6.0])
+    three = NavFilter()
+    for k, z in enumerate(([0.0, 0, 0], [10.0, 0, 0], [40.0, 0, 0])):   # a jerk at the last fix
+        three.add_fix(float(k), z, [10.0, 0.0, 0.0])
+    assert three.smooth()[0][0] != three._xs[0][0]                       # smoothed from 2 fixes on
+
+
+def test_tecs_pitches_down_for_a_speed_deficit_in_proportion():
+    # On the height asked for, slower than asked: the energy balance trades height for speed,
+    # nose down, more for a bigger deficit (ArduPilot: SEB error = w_p SPE err - w_k SKE err).
+    from cosim.sim.flight.tecs import Tecs, TecsGains
+
+    def pitch_after(deficit_mps):
+        tecs = Tecs(TecsGains())
+        for _ in range(30):
+            tecs.update(0.02, 100.0, 0.0, 15.8 - deficit_mps, 0.0, 0.0, 0.0, 100.0, 15.8, 12.0, 25.0)
+        return tecs.pitch_dem_rad
+    p0, p1, p2 = pitch_after(0.0), pitch_after(1.0), pitch_after(2.0)
+    assert p2 < p1 < p0 == pytest.approx(0.0, abs=1e-3)
+    assert (p0 - p2) == pytest.approx(2.0 * (p0 - p1), rel=0.15)        # nearly linear in the deficit
