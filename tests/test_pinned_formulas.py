@@ -279,3 +279,14 @@ def test_tecs_pitches_down_for_a_speed_deficit_in_proportion():
     p0, p1, p2 = pitch_after(0.0), pitch_after(1.0), pitch_after(2.0)
     assert p2 < p1 < p0 == pytest.approx(0.0, abs=1e-3)
     assert (p0 - p2) == pytest.approx(2.0 * (p0 - p1), rel=0.15)        # nearly linear in the deficit
+
+
+def test_grid_candidates_are_cell_centres():
+    from cosim.onboard.locate.acquisition import grid_candidates
+
+    g = grid_candidates(1000.0, 400.0, 100.0)
+    assert g.shape == (40, 2)
+    assert sorted(set(g[:, 0])) == pytest.approx(np.arange(50.0, 1000.0, 100.0))
+    assert sorted(set(g[:, 1])) == pytest.approx([50.0, 150.0, 250.0, 350.0])
+    g = grid_candidates(1000.0, 350.0, 100.0)       # 350 m in 4 rows of 87.5 m: centres 43.75 + 87.5 k
+    assert sorted(set(g[:, 1])) == pytest.approx([43.75, 131.25, 218.75, 306.25])
