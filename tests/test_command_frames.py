@@ -115,6 +115,7 @@ def test_arduplane_reposition_is_relative_to_home():
 def test_arduplane_mission_home_item_is_amsl_and_the_rest_relative():
     link, far, settle = _rig(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA)
     items = _upload(link, far, settle)
+    assert all(m.current == 0 and m.autocontinue == 1 for m in items)   # flown one after the other
     got = [(m.seq, m.frame, m.command, m.x, m.y, round(m.z, 3)) for m in items]
     assert got == [
         (0, GLOBAL, mavlink2.MAV_CMD_NAV_WAYPOINT, 465000000, 66000000, HOME[2]),     # home, AMSL

@@ -290,3 +290,16 @@ def test_grid_candidates_are_cell_centres():
     assert sorted(set(g[:, 1])) == pytest.approx([50.0, 150.0, 250.0, 350.0])
     g = grid_candidates(1000.0, 350.0, 100.0)       # 350 m in 4 rows of 87.5 m: centres 43.75 + 87.5 k
     assert sorted(set(g[:, 1])) == pytest.approx([43.75, 131.25, 218.75, 306.25])
+
+
+def test_tecs_pitch_damps_the_climb_rate_on_the_height_asked_for():
+    # On height and speed, climbing: the SEB rate error (demand - (w_p SPE rate - w_k SKE rate))
+    # is negative, so the nose goes down; sinking, up.
+    from cosim.sim.flight.tecs import Tecs, TecsGains
+
+    def pitch_after(climb_mps):
+        tecs = Tecs(TecsGains())
+        for _ in range(10):
+            tecs.update(0.02, 100.0, climb_mps, 15.8, 0.0, 0.0, 0.0, 100.0, 15.8, 12.0, 25.0)
+        return tecs.pitch_dem_rad
+    assert pitch_after(2.0) < pitch_after(0.0) - 1e-3 and pitch_after(-2.0) > pitch_after(0.0) + 1e-3
