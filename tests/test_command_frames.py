@@ -12,7 +12,7 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.link import TAKEOFF_PITCH_DEG, Link
 from cosim.onboard.mavlink.transport import memory_pipe
 
 HOME = (46.5, 6.6, 1650.0)       # lat, lon deg, m AMSL: an alpine strip
@@ -116,6 +116,11 @@ def test_arduplane_mission_home_item_is_amsl_and_the_rest_relative():
     link, far, settle = _rig(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA)
     items = _upload(link, far, settle)
     assert all(m.current == 0 and m.autocontinue == 1 for m in items)   # flown one after the other
+    # NAV_WAYPOINT: no hold, the autopilot's own acceptance and pass radii (0), yaw free;
+    # NAV_TAKEOFF: param1 the minimum climb pitch
+    assert [(m.param1, m.param2, m.param3, m.param4) for m in items if m.command == mavlink2.MAV_CMD_NAV_WAYPOINT] \
+        == [(0.0, 0.0, 0.0, 0.0)] * 3
+    assert items[1].param1 == pytest.approx(TAKEOFF_PITCH_DEG) and TAKEOFF_PITCH_DEG > 0
     got = [(m.seq, m.frame, m.command, m.x, m.y, round(m.z, 3)) for m in items]
     assert got == [
         (0, GLOBAL, mavlink2.MAV_CMD_NAV_WAYPOINT, 465000000, 66000000, HOME[2]),     # home, AMSL
