@@ -303,3 +303,14 @@ def test_tecs_pitch_damps_the_climb_rate_on_the_height_asked_for():
             tecs.update(0.02, 100.0, climb_mps, 15.8, 0.0, 0.0, 0.0, 100.0, 15.8, 12.0, 25.0)
         return tecs.pitch_dem_rad
     assert pitch_after(2.0) < pitch_after(0.0) - 1e-3 and pitch_after(-2.0) > pitch_after(0.0) + 1e-3
+
+
+def test_ei_at_takes_the_surrogates_variance_as_given():
+    from cosim.onboard.locate import acquisition as acq
+
+    class Fixed:  # a surrogate: the Protocol's one method
+        def posterior(self, points):
+            return np.array([1.0, 0.2, -0.3]), np.array([0.01, 0.25, -1e-12])   # (the last: round-off below 0)
+    got = acq.ei_at(Fixed(), np.zeros((3, 2)), 0.0)
+    assert got == pytest.approx(acq.expected_improvement(np.array([1.0, 0.2, -0.3]), np.array([0.1, 0.5, 0.0]), 0.0))
+    assert got[2] == 0.0
