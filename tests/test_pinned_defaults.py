@@ -58,7 +58,8 @@ def test_after_a_silent_wait_the_next_point_is_beyond_two_loiter_radii():
     assert tuple(away) == tuple(ei_away)
 
 
-def test_bayes_view_of_a_gaussian_posterior_is_centred_with_the_gaussian_90_percent_area():
+@pytest.mark.parametrize("centre_en", [(512.3, 301.7), (955.0, 962.0)])   # mid-area; near the far corner
+def test_bayes_view_of_a_gaussian_posterior_is_centred_with_the_gaussian_90_percent_area(centre_en):
     # A log posterior exactly Gaussian (sd 40 m) round a point between cell centres: the
     # fine grid must sit on the coarse cells (estimate within a metre, not a cell off) and
     # the 90 % region must be the Gaussian's, 2 pi sd^2 ln 10 = 23 150 m^2.
@@ -69,7 +70,7 @@ def test_bayes_view_of_a_gaussian_posterior_is_centred_with_the_gaussian_90_perc
     area = LocArea(1000.0, 1000.0)
     grid = Grid.covering(area, 100.0)
     post = DevicePosterior(area, RadioModel(), grid)
-    centre = np.array([512.3, 301.7])
+    centre = np.array(centre_en)
     xy = grid.centres.reshape(grid.ny, grid.nx, 2)
     lp = -((xy - centre) ** 2).sum(-1) / (2 * 40.0**2)
     view = post._view(lp)
@@ -77,3 +78,5 @@ def test_bayes_view_of_a_gaussian_posterior_is_centred_with_the_gaussian_90_perc
     assert view.weights.sum() == pytest.approx(1.0)
     assert (view.points * view.weights[:, None]).sum(0) == pytest.approx(centre, abs=0.5)
     assert view.region90.area_m2 == pytest.approx(2 * math.pi * 40.0**2 * math.log(10.0), rel=0.05)
+    # log_norm: log of the fine points' summed exp(log posterior), i.e. of 2 pi sd^2 / fine cell^2
+    assert view.log_norm == pytest.approx(math.log(2 * math.pi * 40.0**2 / view.fine_cell_m**2), abs=0.05)
