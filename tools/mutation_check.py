@@ -60,9 +60,10 @@ REPO = Path(__file__).resolve().parent.parent
 MODULES: dict[str, tuple[str, tuple[str, ...] | None, tuple[str, ...]]] = {
     "gp": ("cosim/onboard/locate/gp.py", None, ("tests/test_gp.py", "tests/test_acquisition.py",
                                                 "tests/test_gp.py::test_mle_recovers_the_generating_hyperparameters")),
-    "bayes": ("cosim/onboard/locate/bayes.py", None, ("tests/test_bayes.py",)),
-    "acquisition": ("cosim/onboard/locate/acquisition.py", None, ("tests/test_acquisition.py", "tests/test_gp.py")),
-    "planner": ("cosim/onboard/locate/planner.py", None, ("tests/test_planner.py",)),
+    "bayes": ("cosim/onboard/locate/bayes.py", None, ("tests/test_pinned_defaults.py", "tests/test_bayes.py")),
+    "acquisition": ("cosim/onboard/locate/acquisition.py", None,
+                    ("tests/test_pinned_formulas.py", "tests/test_acquisition.py", "tests/test_gp.py")),
+    "planner": ("cosim/onboard/locate/planner.py", None, ("tests/test_pinned_defaults.py", "tests/test_planner.py")),
     "stop_rule": ("cosim/onboard/locate/stop_rule.py", None, ("tests/test_planner.py",)),
     "navfilter": ("cosim/onboard/navfilter.py", None, ("tests/test_pinned_formulas.py", "tests/test_navfilter.py")),
     "link_encoding": ("cosim/onboard/mavlink/link.py",
