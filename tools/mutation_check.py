@@ -259,6 +259,9 @@ def _copy_repo(dst: Path) -> None:
     shutil.copytree(REPO, dst, ignore=ignore, dirs_exist_ok=True)
 
 
+_RUNNING: set[subprocess.Popen] = set()  # the test runs in flight (ended on SIGTERM)
+
+
 def _pytest(workdir: Path, tests, timeout_s: float) -> tuple[str, float, str]:
     env = dict(os.environ, PYTHONPATH=str(workdir), PYTHONDONTWRITEBYTECODE="1", OMP_NUM_THREADS="1",
                OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -276,12 +279,15 @@ def _pytest(workdir: Path, tests, timeout_s: float) -> tuple[str, float, str]:
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=workdir, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=True)  # its own group: a timeout ends all of it
+    _RUNNING.add(proc)
     try:
         out, _ = proc.communicate(timeout=timeout_s)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
         return "timeout", time.perf_counter() - t0, ""
+    finally:
+        _RUNNING.discard(proc)
     dt = time.perf_counter() - t0
     failed = [l.split(" ")[1] for l in out.splitlines() if l.startswith(("FAILED ", "ERROR "))]
     return ("passed" if proc.returncode == 0 else "failed"), dt, (failed[0] if failed else out[-300:])
@@ -409,9 +415,16 @@ def main(argv=None) -> int:
                 print(m.label())
         return 0
     t0 = time.perf_counter()
-    # kill PID: end like Ctrl-C, so that the workers' copies are removed.
-    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     with tempfile.TemporaryDirectory(prefix="mutation_check_") as tmp:
+        def stop(*_):  # kill PID: end the test runs in flight and remove the workers' copies
+            for proc in list(_RUNNING):
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+            shutil.rmtree(tmp, ignore_errors=True)
+            os._exit(1)
+        signal.signal(signal.SIGTERM, stop)
         workers = _pool(max(1, args.workers), Path(tmp))
         only = None
         if args.rerun:
