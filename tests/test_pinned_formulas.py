@@ -314,3 +314,26 @@ def test_ei_at_takes_the_surrogates_variance_as_given():
     got = acq.ei_at(Fixed(), np.zeros((3, 2)), 0.0)
     assert got == pytest.approx(acq.expected_improvement(np.array([1.0, 0.2, -0.3]), np.array([0.1, 0.5, 0.0]), 0.0))
     assert got[2] == 0.0
+
+
+def test_rts_smoother_uses_each_steps_own_transition():
+    # Fixes at uneven intervals; the RTS recursion written out with the step from fix k to
+    # k + 1: x_k^s = x_k + C_k (x_{k+1}^s - F_k x_k), C_k = P_k F_k^T (F_k P_k F_k^T + Q_k)^-1.
+    nf = NavFilter()
+    rng = np.random.default_rng(12)
+    t = np.cumsum(np.r_[0.0, rng.choice([0.1, 0.3, 0.5], 30)])
+    for tk in t:
+        nf.add_fix(float(tk), np.array([16.0 * tk, 0.5 * tk**2, 80.0]) + rng.normal(0, 2.5, 3),
+                   np.array([16.0, tk, 0.0]) + rng.normal(0, 0.3, 3))
+    smoothed = nf.smooth()
+    xs, ps = [x.copy() for x in nf._xs], nf._ps
+    for k in range(len(t) - 2, -1, -1):
+        dt = t[k + 1] - t[k]
+        F = np.eye(6)
+        F[:3, 3:] = dt * np.eye(3)
+        q = 3.0**2 * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        Q = np.kron(q, np.eye(3))
+        C = ps[k] @ F.T @ np.linalg.inv(F @ ps[k] @ F.T + Q)
+        xs[k] = xs[k] + C @ (xs[k + 1] - F @ xs[k])
+    assert smoothed == pytest.approx(np.array(xs), abs=1e-9)
+    assert not np.allclose(smoothed[0], smoothed[1])      # (the first state is not the second's copy)
