@@ -64,9 +64,9 @@ def test_loiter_holds_for_30_min_in_12_mps_wind_and_moderate_turbulence(stall_mp
     err = np.hypot(tr.east_m, tr.north_m) - 100.0
     rms = [math.sqrt(np.mean(e ** 2)) for e in np.array_split(err, 3)]
     # Not diverging: every 9-minute third within 10 m RMS, and never blown off the circle.
-    # Measured (tools/turbulence_loiter.py) with turbulence seeds 11, 12, 13: thirds 4.4-8.0 m RMS, max |r - 100| 25.8,
-    # 22.7, 39.9 m, height 2.2-2.4 m RMS and 7.5-7.9 m at worst; the bars hold the worst
-    # seed with some 20-50 % to spare (a gust seed is a coin toss of that size).
+    # Measured (tools/turbulence_loiter.py) with turbulence seeds 11, 12, 13: thirds 4.4-8.0 m
+    # RMS, max |r - 100| 25.8, 22.7, 39.9 m, height 2.2-2.4 m RMS and 7.5-7.9 m at worst; the
+    # bars hold the worst seed with some 20-50 % to spare (a gust seed is a coin toss of that size).
     assert max(rms) <= 10.0
     assert np.max(np.abs(err)) <= 50.0
     assert math.sqrt(np.mean((tr.up_m - fc.CARD_UP_M) ** 2)) <= 4.0
