@@ -9,8 +9,8 @@ Why a small driver and not mutmut or cosmic-ray (both well kept, both on PyPI): 
 project they cannot run in reasonable time on a shared 2-core machine. mutmut 3 mutates
 every function of the package it is pointed at and maps mutants to tests from a first
 instrumented run of the whole suite (3-6 min here, then slower under its trampolines),
-and the CLI and HIL tests start `python -m cosim` subprocesses that import the
-installed package, not its mutant copy; cosmic-ray runs one test command for a whole
+and the HIL-run and tool tests start subprocesses (`python -m cosim`, tools/*.py) that import
+the installed package, not its mutant copy; cosmic-ray runs one test command for a whole
 session. Both generate every mutant of every line (some thousands over these modules,
 at 2-30 s of targeted tests each, i.e. hours). This driver mutates only the modules of
 issue 17, runs only the test files that pin each module, samples a fixed number of
