@@ -3,7 +3,9 @@ where the aircraft goes and what it believes, run the tests that cover that modu
 count the bugs no test notices. Prints JSON (kill rate per module, the survivors).
 
     PYTHONPATH=. python tools/mutation_check.py [--modules gp,l1] [--per-module 40] [--seed 0]
-                                                 [--workers 2] [--named] [--list]
+                                                 [--workers 2] [--named] [--list] [--rerun OUT.json]
+
+(docs/benchmarks.md, issue 17: `--per-module 12`, then `--rerun` of its output.)
 
 Why a small driver and not mutmut or cosmic-ray (both well kept, both on PyPI): on this
 project they cannot run in reasonable time on a shared 2-core machine. mutmut 3 mutates
