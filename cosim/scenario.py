@@ -380,6 +380,13 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
         raise UserError(f"scenario file {path} not found") from None
     except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
         raise UserError(f"cannot read scenario file {path}: {exc}") from None
+    return scenario_from_text(text, path, overrides)
+
+
+def scenario_from_text(text: str, path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """load_scenario on a file's text already read (a batch's workers get the text, not the file);
+    `path` names it in errors and anchors its relative paths."""
+    path = Path(path)
     doc = load_yaml(text, path.name)
     for item in overrides:
         key, sep, value = item.partition("=")

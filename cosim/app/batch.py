@@ -1,29 +1,48 @@
-"""Monte Carlo over seeds: many closed-loop missions in a process pool.
+"""Monte Carlo over seeds: many closed-loop missions on an engine (cosim/app/engines.py).
 
 Each run is the same lock-step co-simulation `cosim run` performs, with the
 scenario's seed replaced by seed0 + i. The batch aggregates the first device's
 error against time on a 10 s grid (a run that has finished keeps its final
 estimate, as the aircraft would report it), and writes `batch.json`, the
 paper's error-bar figure and ten trajectories.
+
+Nothing is lost when something dies: each finished run's summary is written,
+atomically, to `summaries/run_NNNNN.json` in the batch folder as it arrives, and
+`batch_spec.json` says which scenario, overrides and seeds the folder holds.
+`--resume DIR` reads both, runs only the seeds without a summary, and
+aggregates all of them in seed order, so an interrupted batch, once resumed,
+gives the batch.json an uninterrupted one gives (apart from wall_time_s).
+
+A sweep (cosim/app/sweep.py) is several such batches, one per cell of its grid,
+sent to the engine together.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from cosim.scenario import Scenario, load_scenario
+from cosim.errors import UserError
+from cosim.scenario import Scenario, load_scenario, scenario_from_text
+
+SUMMARIES_DIR = "summaries"
+SPEC_FILE = "batch_spec.json"
 
 
 @dataclass(frozen=True)
-class _Job:
+class RunJob:
+    """One run, as sent to a worker: the scenario's text travels with it (a worker on another
+    machine need not have the file)."""
+
+    scenario_text: str
     scenario_path: str
     overrides: tuple[str, ...]
     seed: int
@@ -31,11 +50,120 @@ class _Job:
     full_logs: bool
 
 
-def _run_one(job: _Job) -> dict:
+def run_one(job: RunJob) -> dict:
+    """A worker's task: fly the run, write its run folder there, return its summary."""
     from cosim.cosim import run_mission
 
-    scenario = load_scenario(job.scenario_path, job.overrides).with_seed(job.seed)
+    scenario = scenario_from_text(job.scenario_text, job.scenario_path, job.overrides).with_seed(job.seed)
     return run_mission(scenario, Path(job.out_dir), full_logs=job.full_logs, plots=False)
+
+
+@dataclass
+class Cell:
+    """One batch: a scenario file with its overrides, flown for `seeds`, in `out_dir`."""
+
+    scenario_path: str
+    overrides: tuple[str, ...]
+    seeds: list[int]
+    out_dir: Path
+    full_logs: bool = False
+    text: str = field(init=False)
+    scenario: Scenario = field(init=False)
+    done: dict[int, dict] = field(init=False, default_factory=dict)
+    retries: int = field(init=False, default=0)
+
+    def __post_init__(self):
+        self.scenario = load_scenario(self.scenario_path, self.overrides)  # a bad file or key fails here
+        self.text = Path(self.scenario_path).read_text()
+        self.out_dir = Path(self.out_dir)
+
+    def spec(self) -> dict:
+        return {"scenario": str(self.scenario_path), "scenario_sha256": hashlib.sha256(self.text.encode()).hexdigest(),
+                "overrides": list(self.overrides), "seed0": self.seeds[0], "runs": len(self.seeds),
+                "full_logs": self.full_logs}
+
+    def run_dir(self, seed: int) -> Path:
+        return self.out_dir / f"run_{seed:05d}"
+
+    def summary_path(self, seed: int) -> Path:
+        return self.out_dir / SUMMARIES_DIR / f"run_{seed:05d}.json"
+
+    def pending(self) -> list[RunJob]:
+        return [RunJob(self.text, str(self.scenario_path), tuple(self.overrides), s, str(self.run_dir(s)),
+                       self.full_logs) for s in self.seeds if s not in self.done]
+
+    def prepare(self, resume: bool) -> None:
+        """A fresh batch: clear old summaries, write the spec. A resumed one: check the spec and
+        take the summaries already there."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        spec_path = self.out_dir / SPEC_FILE
+        summaries = self.out_dir / SUMMARIES_DIR
+        if resume:
+            self._check_spec(spec_path)
+            for seed in self.seeds:
+                try:
+                    self.done[seed] = json.loads(self.summary_path(seed).read_text())
+                except (OSError, ValueError):
+                    continue  # not finished (a partial file cannot exist: they are renamed into place)
+            self.retries = _earlier_retries(self.out_dir / "batch.json")
+            return
+        if summaries.is_dir():
+            for old in summaries.glob("run_*.json"):
+                old.unlink()  # another batch's runs must never be taken up by a later --resume
+        _write_atomic(spec_path, json.dumps(self.spec(), indent=1) + "\n")
+
+    def _check_spec(self, spec_path: Path) -> None:
+        try:
+            old = json.loads(spec_path.read_text())
+        except FileNotFoundError:
+            raise UserError(f"--resume {self.out_dir}: no {SPEC_FILE} there (not a batch folder, or a batch "
+                            "from before resumable batches)") from None
+        except ValueError as exc:
+            raise UserError(f"--resume {self.out_dir}: {SPEC_FILE} is not valid JSON ({exc})") from None
+        new = self.spec()
+        for key in ("scenario_sha256", "overrides", "seed0", "full_logs"):
+            if old.get(key) != new[key]:
+                what = "the scenario file's content" if key == "scenario_sha256" else key
+                raise UserError(f"--resume {self.out_dir}: {what} differs from the batch being resumed "
+                                f"({old.get(key)!r} there, {new[key]!r} now)")
+
+    def record(self, summary: dict) -> None:
+        """A finished run: its summary into summaries/, atomically, before anything else."""
+        _write_atomic(self.summary_path(summary["seed"]), json.dumps(summary, indent=1) + "\n")
+        self.done[summary["seed"]] = summary
+
+    def summaries(self) -> list[dict]:
+        """The finished runs in seed order, each as read back from its JSON (the same whether it
+        was flown now or in an earlier, interrupted session)."""
+        return [json.loads(json.dumps(self.done[s])) for s in self.seeds if s in self.done]
+
+    def write_batch(self, wall_s: float, jobs: int, interrupted: bool = False) -> dict:
+        batch = aggregate(self.summaries(), self.scenario)
+        batch["wall_time_s"] = round(wall_s, 2)
+        batch["jobs"] = jobs
+        batch["retries"] = self.retries  # runs given to another worker after theirs died
+        if interrupted:
+            batch["interrupted"] = True  # `runs` says how many of the asked-for seeds finished
+        _write_atomic(self.out_dir / "batch.json", json.dumps(batch, indent=1) + "\n")
+        return batch
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write-then-rename: a reader (or a resumed batch) sees the whole file or none of it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _earlier_retries(batch_json: Path) -> int:
+    try:
+        return int(json.loads(batch_json.read_text()).get("retries", 0))
+    except (OSError, ValueError, TypeError):
+        return 0
 
 
 def _progress(done: int, total: int, started: float, stream=sys.stderr) -> None:
@@ -98,45 +226,61 @@ def _mean_or_none(values):
     return float(np.mean(values)) if values else None
 
 
-def _write_batch(summaries: list[dict], scenario: Scenario, out_dir: Path, started: float, jobs: int,
-                 interrupted: bool = False) -> dict:
-    batch = aggregate(summaries, scenario)
-    batch["wall_time_s"] = round(time.monotonic() - started, 2)
-    batch["jobs"] = jobs
-    if interrupted:
-        batch["interrupted"] = True  # `runs` says how many of the asked-for seeds finished
-    (out_dir / "batch.json").write_text(json.dumps(batch, indent=1) + "\n")
-    return batch
+def run_cells(cells: list[Cell], engine, resume: bool = False, progress: bool = True) -> list[dict]:
+    """Fly every cell's missing runs on `engine` (all cells at once: the workers stay busy across
+    cells), record each as it finishes, and write each cell's batch.json; return those."""
+    for cell in cells:
+        cell.prepare(resume)
+    started = time.monotonic()
+    owner = {}
+    work = []
+    for cell in cells:
+        for job in cell.pending():
+            owner[job.out_dir] = cell
+            work.append(job)
+    total = sum(len(c.seeds) for c in cells)
+    done = total - len(work)
+    if resume and progress:
+        print(f"resuming: {done} of {total} runs already done, {len(work)} to fly", file=sys.stderr)
+    try:
+        with contextlib.closing(engine.run(run_one, work)) as results:
+            for job, summary in results:
+                owner[job.out_dir].record(summary)
+                done += 1
+                if progress:
+                    _progress(done, total, started)
+    except KeyboardInterrupt:
+        # An hour of runs is not thrown away: they are in summaries/ and in an interim batch.json.
+        _count_retries(engine, owner)
+        for cell in cells:
+            if cell.done:
+                cell.write_batch(time.monotonic() - started, engine.jobs, interrupted=True)
+        raise
+    _count_retries(engine, owner)
+    return [cell.write_batch(time.monotonic() - started, engine.jobs) for cell in cells]
+
+
+def _count_retries(engine, owner: dict) -> None:
+    for job, n in getattr(engine, "retried", ()):
+        owner[job.out_dir].retries += n
+    engine.retried = []
 
 
 def run_batch(scenario_path: str, out_dir: Path, runs: int, jobs: int, overrides: tuple[str, ...] = (),
-              seed0: int | None = None, full_logs: bool = False, progress: bool = True) -> dict:
-    scenario = load_scenario(scenario_path, overrides)
-    seed0 = scenario.seed if seed0 is None else seed0
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    work = [_Job(str(scenario_path), tuple(overrides), seed0 + i, str(out_dir / f"run_{seed0 + i:05d}"), full_logs)
-            for i in range(runs)]
-    started = time.monotonic()
-    summaries = []
-    # One BLAS thread per worker: the GP's small matrices gain nothing from more, and
-    # jobs x threads would oversubscribe the cores. Spawned workers read this at import.
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
-    # 'spawn' keeps each worker's JSBSim instance and generators independent of the parent.
-    try:
-        with mp.get_context("spawn").Pool(processes=max(1, jobs)) as pool:
-            for summary in pool.imap(_run_one, work, chunksize=1):
-                summaries.append(summary)
-                if progress:
-                    _progress(len(summaries), runs, started)
-    except KeyboardInterrupt:
-        # An hour of runs is not thrown away: the runs finished so far are aggregated.
-        if summaries:
-            _write_batch(summaries, scenario, out_dir, started, jobs, interrupted=True)
-        raise
-    batch = _write_batch(summaries, scenario, out_dir, started, jobs)
+              seed0: int | None = None, full_logs: bool = False, progress: bool = True,
+              scheduler: str | None = None, resume: bool = False) -> dict:
+    """`cosim batch`: `runs` seeds from seed0 (default the scenario's) on the embedded pool of
+    `jobs` processes, or on the Dask cluster at `scheduler` ("local": one started here)."""
+    from cosim.app.engines import make_engine
     from cosim.report import plot_batch
 
-    plot_batch(batch, [Path(j.out_dir) for j in work], out_dir)
+    scenario = load_scenario(scenario_path, overrides)
+    seed0 = scenario.seed if seed0 is None else seed0
+    cell = Cell(str(scenario_path), tuple(overrides), list(range(seed0, seed0 + runs)), Path(out_dir), full_logs)
+    engine = make_engine(scheduler, jobs)
+    try:
+        (batch,) = run_cells([cell], engine, resume, progress)
+    finally:
+        engine.close()
+    plot_batch(batch, [cell.run_dir(s) for s in cell.seeds], cell.out_dir)
     return batch

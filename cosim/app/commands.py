@@ -70,12 +70,29 @@ def run_main(args) -> int:
 
 
 # -------------------------------------------------------------------- batch
+def engine_arguments(p) -> None:
+    """--jobs and --scheduler: where a batch's (or a sweep's) runs execute."""
+    p.add_argument("--jobs", type=int, default=2,
+                   help="worker processes on this machine without a scheduler (default 2)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="send the runs to this Dask scheduler (default: $DASK_SCHEDULER_ADDRESS if set, else "
+                        "an embedded process pool); 'local' starts a Dask cluster of --jobs workers here")
+
+
+def scheduler_address(args) -> str | None:
+    import os
+
+    return args.scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+
+
 def batch_arguments(p) -> None:
     _scenario_args(p, seed=False)
     p.add_argument("--runs", type=int, default=100, help="number of seeds (default 100)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    engine_arguments(p)
     p.add_argument("--seed0", type=int, default=None, help="first seed (default: the scenario's)")
     p.add_argument("--out", help="batch folder (default runs/NAME-batch)")
+    p.add_argument("--resume", metavar="DIR", default=None,
+                   help="finish the batch in DIR: fly only the seeds without a summary there")
     p.add_argument("--full-logs", action="store_true", help="also write every run's flight.tlog and flush its CSV logs row by row")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -86,11 +103,15 @@ def batch_main(args) -> int:
     if args.runs < 1 or args.jobs < 1:
         raise UserError(f"--runs {args.runs} --jobs {args.jobs}: both must be >= 1")
     scenario = load_scenario(args.scenario, args.set)
-    out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-batch"
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise UserError(f"--out {args.out} and --resume {args.resume}: a resumed batch stays in its folder")
+    out = Path(args.resume or args.out or Path("runs") / f"{scenario.name}-batch")
+    if args.resume and not out.is_dir():
+        raise UserError(f"--resume {out}: no such folder")
     b = run_batch(args.scenario, out, args.runs, args.jobs, tuple(args.set), args.seed0, args.full_logs,
-                  progress=not args.quiet)
+                  progress=not args.quiet, scheduler=scheduler_address(args), resume=bool(args.resume))
     keys = ("runs", "median_error_5min_m", "mean_error_15min_m", "median_final_error_m", "p90_final_error_m",
-            "converged_fraction", "reserve_violations", "wall_time_s")
+            "converged_fraction", "reserve_violations", "retries", "wall_time_s")
     print(json.dumps({k: b[k] for k in keys}))
     return 0
 
