@@ -13,6 +13,8 @@ from cosim.errors import UserError
 COMMANDS = {
     "run": ("cosim.app.commands", "run_arguments", "run_main", "fly one closed-loop mission and write a run folder"),
     "batch": ("cosim.app.commands", "batch_arguments", "batch_main", "Monte Carlo over seeds: batch.json and figures"),
+    "sweep": ("cosim.app.sweep", "add_arguments", "main",
+              "a batch per cell of a grid of scenario values (paired seeds): table and figure"),
     "compare": ("cosim.app.compare", "add_arguments", "main",
                 "both methods on the same seeds: a paired table and one error-vs-time figure"),
     "check": ("cosim.app.commands", "check_arguments", "check_main", "validate a scenario and run the endurance budget"),
