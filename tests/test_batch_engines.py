@@ -108,10 +108,13 @@ def test_an_interrupted_batch_resumed_equals_an_uninterrupted_one(scenario_path,
     assert {s: (tmp_path / "b" / f"run_{s:05d}" / "summary.json").stat().st_mtime_ns for s in done} == done
 
 
-def test_resume_of_a_folder_that_is_not_a_batch_is_one_clear_error(scenario_path, tmp_path, capsys):
+def test_resume_of_a_folder_that_is_not_a_batch_is_one_clear_error(scenario_path, tmp_path, capsys, monkeypatch):
     code = cli_main(["batch", str(scenario_path), "--runs", "2", "--resume", str(tmp_path), "--quiet"])
     assert code == 2
     err = capsys.readouterr().err
     assert f"--resume {tmp_path}: no batch_spec.json there" in err and "Traceback" not in err
     assert cli_main(["batch", str(scenario_path), "--scheduler", "127.0.0.1:1", "--quiet"]) == 2
     assert "expected tcp://HOST:PORT" in capsys.readouterr().err
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "nowhere:8786")  # read when --scheduler is not given
+    assert cli_main(["batch", str(scenario_path), "--quiet"]) == 2
+    assert "--scheduler 'nowhere:8786': expected tcp://HOST:PORT" in capsys.readouterr().err
