@@ -249,7 +249,7 @@ def run_cells(cells: list[Cell], engine, resume: bool = False, progress: bool = 
                 done += 1
                 if progress:
                     _progress(done, total, started)
-    except KeyboardInterrupt:
+    except BaseException:  # Ctrl-C, a lost scheduler, a run that raised
         # An hour of runs is not thrown away: they are in summaries/ and in an interim batch.json.
         _count_retries(engine, owner)
         for cell in cells:
