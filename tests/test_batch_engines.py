@@ -54,7 +54,10 @@ def cluster():
             yield c
 
 
-def test_a_dask_cluster_gives_the_embedded_batch_json(scenario_path, embedded, cluster, tmp_path):
+def test_a_dask_cluster_gives_the_embedded_batch_json(scenario_path, embedded, cluster, tmp_path, monkeypatch):
+    import cosim.app.engines as engines
+
+    monkeypatch.setattr(engines, "SETTLE_EVERY", 2)  # finished runs counted and released as the batch goes
     run_batch(str(scenario_path), tmp_path / "b", RUNS, 1, SETS, progress=False, scheduler=cluster.scheduler_address)
     dask_batch = json.loads((tmp_path / "b" / "batch.json").read_text())
     assert dask_batch["jobs"] == 2 and dask_batch["retries"] == 0  # the cluster's two worker threads
@@ -71,9 +74,10 @@ def test_a_worker_killed_mid_batch_has_its_run_retried(scenario_path, embedded, 
     progress = batch_mod._progress
 
     def kill_a_busy_worker(done, total, started, stream=sys.stderr):
-        if done == 1 and not killed:
-            busy = [addr for addr, ws in cluster.scheduler.workers.items() if ws.processing]
-            assert busy, "no worker was running a run when the first one finished"
+        # Right after a run finishes (its worker idle until the next is sent), kill the worker
+        # still flying one: the first time there is one, while runs remain.
+        busy = [addr for addr, ws in cluster.scheduler.workers.items() if ws.processing]
+        if busy and not killed and done < total:
             os.kill(pids[busy[0]], signal.SIGKILL)
             killed.append(busy[0])
         progress(done, total, started, stream)

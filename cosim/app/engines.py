@@ -55,6 +55,10 @@ def _call(fn_job):
     return job, fn(job)
 
 
+# Finished runs are counted and released in groups of this many (one scheduler call each).
+SETTLE_EVERY = 32
+
+
 class DaskEngine:
     """Runs on a dask.distributed cluster: an existing one at `address`, or address="local"."""
 
@@ -104,6 +108,7 @@ class DaskEngine:
         # that join are used): each run handed to a worker starts at once, so a worker that dies
         # takes only the runs it was flying, and those are what `retries` counts.
         nxt = done = 0
+        settled: list[str] = []  # finished runs whose reassignments are still to be read
         try:
             while done < len(jobs):
                 window = max(1, sum(self._client.nthreads().values()))
@@ -117,12 +122,24 @@ class DaskEngine:
                     except queue.Empty:
                         continue
                 done += 1
-                yield futures[f.key][1], f.result()
+                job, result = futures[f.key][1], f.result()
+                settled.append(f.key)
+                if len(settled) >= SETTLE_EVERY:
+                    self._settle(settled, futures)
+                yield job, result
         finally:
-            for key, n in self._reassigned(list(futures)).items():
-                self.retried.append((futures[key][1], n))
-                self.retries += n
+            self._settle(settled, futures)
             self._client.cancel([f for f, _ in futures.values()])
+
+    def _settle(self, keys: list[str], futures: dict) -> None:
+        """Count the reassignments of these finished runs, then let the cluster forget them
+        (a sweep of tens of thousands of runs would otherwise hold every summary on the workers)."""
+        for key, n in self._reassigned(list(keys)).items():
+            self.retried.append((futures[key][1], n))
+            self.retries += n
+        for key in keys:
+            futures.pop(key)[0].release()
+        keys.clear()
 
     def _reassigned(self, keys: list[str]) -> dict[str, int]:
         """{task key: times the scheduler gave it to another worker after its worker died}."""
