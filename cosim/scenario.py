@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.errors import UserError
+from cosim.faults import FaultSpec, parse_faults
 from cosim.geo import GeoOrigin
 from cosim.onboard.locate.bayes_planner import BayesParams
 from cosim.onboard.locate.radio_model import RadioModel
@@ -140,6 +141,7 @@ class Scenario:
     battery: BatterySpec
     budget: BudgetSpec
     overrides: tuple[str, ...] = field(default=())
+    faults: tuple[FaultSpec, ...] = field(default=())  # cosim/faults.py; () in a clean run
 
     def with_seed(self, seed: int) -> "Scenario":
         from dataclasses import replace
@@ -350,7 +352,7 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     name = top.text("name", path.stem if path else "scenario")
     seed = top.number("seed", 0, lo=0, hi=2**32 - 1, integer=True)
     area = _area(doc)
-    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget"}
+    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget", "faults"}
     gps_sec = Section(doc, ("gps",))
     gps = GpsSpec(gps_sec.number("rate_hz", 5.0, lo=1, hi=20), gps_sec.number("sigma_m", 2.5, lo=0, hi=20))
     gps_sec.done()
@@ -363,7 +365,7 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     scenario = Scenario(
         name=name, path=path, seed=seed, area=area, flight=_flight(doc, area), wind=_wind(doc),
         devices=_devices(doc, area), channel=_channel(doc, path.parent if path else None), gps=gps,
-        planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides),
+        planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides), faults=parse_faults(doc),
     )
     top.done()
     if scenario.planner.multi == "single" and len(scenario.devices) > 1:

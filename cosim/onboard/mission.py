@@ -76,7 +76,10 @@ from typing import Protocol
 import numpy as np
 
 from cosim.geo import GeoOrigin, great_circle_m
+from cosim.onboard import checkpoint
+from cosim.onboard.link_watch import LinkWatch
 from cosim.onboard.mavlink import telemetry as tm
+from cosim.onboard.position_trust import PositionTrust, frame_problem
 from cosim.onboard.battery_watch import BatteryWatch
 from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.frames import Frame
@@ -88,7 +91,7 @@ from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 SEARCH_ENDINGS = ("converged", "budget", "battery_reserve")  # the search ran: the aircraft is sent home (RTL)
 # The mission stops without an RTL: the link is gone, or the search never began.
 STOPS = ("link_lost", "not_ready", "home_far", "mission_refused", "mission_timeout", "mode_refused",
-         "mission_rejected")
+         "mission_rejected", "vehicle_failsafe")
 TERMINATIONS = (*SEARCH_ENDINGS, *STOPS)
 
 # Seconds without a vehicle HEARTBEAT (on the link clock) before the link counts as lost.
@@ -123,6 +126,14 @@ REPORT_SEVERITY = 4
 # The reserve rule wants means, not one gust: the wind is an average over WIND_TAU_S
 # (the power one over a window, see battery_watch.py).
 WIND_TAU_S = 60.0
+# Phases in which the aircraft flies the mission: a lost link is waited for (link_watch.py).
+FLYING_PHASES = ("scan", "search", "return", "failsafe")
+# Modes the autopilot's own failsafes fly; entering one unasked ends the search for as long as it lasts.
+FAILSAFE_MODES = ("RTL", "AUTO.RTL", "QRTL")
+# Modes an operator hands control back in, after a failsafe.
+CONTROL_MODES = ("AUTO", "GUIDED", "AUTO.MISSION", "AUTO.LOITER")
+# Once home in a failsafe, the mission waits this long (vehicle s) for control back, then ends.
+FAILSAFE_WAIT_S = 120.0
 
 
 class FrameSource(Protocol):
@@ -177,7 +188,7 @@ class Mission:
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
                  rng: np.random.Generator, report: Callable[[str], None] | None = None,
-                 link_timeout_s: float = LINK_TIMEOUT_S):
+                 link_timeout_s: float = LINK_TIMEOUT_S, reconnect: Callable[[], None] | None = None):
         self.link = link
         self.link_timeout_s = link_timeout_s  # no HEARTBEAT this long (link clock): link_lost
         self.report = report if report is not None else _quiet
@@ -240,6 +251,16 @@ class Mission:
         self._t_progress_s: float | None = None
         self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
         self._speed_pending: list = []
+        self.watch = LinkWatch(self.report, reconnect)
+        self.trust = PositionTrust()
+        self.frames_flagged: dict[str, int] = {}  # frames kept in packets.csv without a position, by reason
+        self.frames_invalid: dict[str, int] = {}  # frames no radio can have heard, by reason
+        self.failsafes: list[dict] = []  # the autopilot's own failsafes seen: mode, t_s, outcome
+        self._failsafe_from: str | None = None
+        self._t_failsafe_home_s: float | None = None
+        self._last_reposition: tuple | None = None
+        self._resume_state: dict | None = None
+        self._saved: tuple | None = None
 
     # ----------------------------------------------------------------- the tick
     def tick(self) -> None:
@@ -248,12 +269,22 @@ class Mission:
         for event in self.link.poll():
             self._on_event(event)
         self._t_s = max(self._t_s, self.link.vehicle_time_s)
-        if self.link.connected and self.link.seconds_since_heartbeat() > self.link_timeout_s:
-            self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {self.link_timeout_s:g} s "
-                                    f"(phase {self.phase})")
+        silent_s = self.link.seconds_since_heartbeat() if self.link.connected else 0.0
+        if silent_s > self.link_timeout_s:
+            if self.phase not in FLYING_PHASES or (self.watch.down and not self.watch.waiting(self.link.clock())):
+                self._fail("link_lost", f"link lost: no HEARTBEAT from the vehicle for {self.link_timeout_s:g} s "
+                                        f"(phase {self.phase})" if not self.watch.down else
+                           f"link lost: no HEARTBEAT from the vehicle for {silent_s:.0f} s (phase {self.phase}): "
+                           f"gave up waiting")
+            elif not self.watch.down:
+                self.watch.went_down(self.link.clock(), silent_s, self._t_s, self.phase)
             return
+        if self.watch.down:
+            self.watch.came_back(self.link.clock())
         if self.phase == "connect" and self.link.connected:
             self._connect()
+        if self.phase in ("scan", "search") and self.link.mode in FAILSAFE_MODES:
+            self._enter_failsafe()
         if self.phase == "wait":
             self._wait_ready()
         elif self.phase == "setup":
@@ -272,6 +303,10 @@ class Mission:
         if self.phase == "rejected":
             self._take_frames()
             self._rejected_step()
+        if self.phase == "failsafe":
+            self._take_frames()
+            self._failsafe_step()
+        self._checkpoint()
         if self._speed_pending:
             self._check_speed()
         if not self.finished and self.phase != "connect":
@@ -308,19 +343,22 @@ class Mission:
                 self._command_airspeed()
         elif isinstance(ev, tm.VehicleRestart):
             self._on_restart(ev)
+        elif isinstance(ev, tm.GpsRaw):
+            self.trust.on_gps(ev.t_s, ev.fix_type, ev.h_acc_m)
 
     def _on_position(self, ev: tm.Position) -> None:
         c = self.config
         e, n, _ = c.origin.to_enu(ev.lat_deg, ev.lon_deg, ev.alt_m)
         up = ev.relative_alt_m
         vn, ve, vd = ev.vel_ned_mps
+        self.trust.on_position(ev.t_s, e, n, ve, vn)
         self.nav.add_fix(ev.t_s, (e, n, up), (ve, vn, -vd))
         self._position = (e, n, up)
         home = self.link.home
         if home is not None and home is not self._home_seen:
             he, hn, _ = c.origin.to_enu(*home)
             self._home_en, self._home_seen = (he, hn), home
-        if self.phase in ("scan", "search", "return"):
+        if self.phase in ("scan", "search", "return", "failsafe"):
             self.planner.on_position(ev.t_s, e, n, up)
         if self.phase == "scan":
             if self._moved_from is None:
@@ -357,6 +395,8 @@ class Mission:
         self.report(f"vehicle found: {v.flavour} (sysid {v.sysid}, component {v.compid}), mode {self.link.mode}")
         self.link.request_streams(self.config.stream_rates_hz)
         self.phase = "wait"
+        if self._resume_state is not None:
+            self._resume()
 
     def _wait_ready(self) -> None:
         """Upload the scan once the vehicle is ready; say what it waits for; give up after ready_timeout_s."""
@@ -629,12 +669,20 @@ class Mission:
 
     def _take_frames(self) -> None:
         for f in self.frames.frames_until(self._t_s):
+            bad = frame_problem(f, self._t_s)
+            if bad is not None:  # no radio hears this: a broken sniffer or capture (not a frame to keep)
+                self.frames_invalid[bad] = self.frames_invalid.get(bad, 0) + 1
+                continue
             pos = self.nav.position_at(f.t_s)
-            if pos is None:
-                self.frames_dropped["no_position_yet"] = self.frames_dropped.get("no_position_yet", 0) + 1
+            doubt = "no_position_yet" if pos is None else self.trust.problem_at(f.t_s)
+            if doubt is not None:
+                # Heard, but where? Kept (position left empty), never given to the locator.
+                self.frames_flagged[doubt] = self.frames_flagged.get(doubt, 0) + 1
+                if self.logs is not None:
+                    self.logs.packets.row((f"{f.t_s:.6f}", f.mac, f.rssi_dbm, f.seq, f.channel, "", "", ""))
                 continue
             e, n, up = (float(v) for v in pos)
-            if self.phase in ("scan", "search"):
+            if self.phase in ("scan", "search", "failsafe"):
                 self.planner.on_measurement(f.t_s, f.mac, f.rssi_dbm, e, n, up)
             self.frames_kept[f.mac] = self.frames_kept.get(f.mac, 0) + 1
             self.placed_frames.setdefault(f.mac, []).append((f.t_s, e, n, up))
@@ -654,7 +702,8 @@ class Mission:
         self._record_estimates(t)
         if decision is not None and decision.kind == "circle":
             lat, lon = self._latlon(*decision.center_en)
-            self.link.reposition(lat, lon, self.config.alt_m, radius_m=decision.radius_m or self.config.loiter_radius_m)
+            self._last_reposition = (lat, lon, self.config.alt_m, decision.radius_m or self.config.loiter_radius_m)
+            self.link.reposition(*self._last_reposition[:3], radius_m=self._last_reposition[3])
             self.decisions += 1
         elif decision is not None and decision.kind == "done":
             self._snapshot(t, final=True)
@@ -705,6 +754,96 @@ class Mission:
         self.finished = True
         if self.logs is not None:
             self.logs.close()
+
+    # ------------------------------------------------- the autopilot's failsafe
+    def _enter_failsafe(self) -> None:
+        """The autopilot flies a failsafe (RTL) it was not asked for: no commands until it is over."""
+        self._failsafe_from, self.phase = self.phase, "failsafe"
+        self._t_failsafe_home_s = None
+        self.failsafes.append({"t_s": round(self._t_s, 3), "mode": self.link.mode, "outcome": None})
+        self.report(f"the autopilot flies its failsafe ({self.link.mode}) at {self._t_s:.0f} s, in phase "
+                    f"{self._failsafe_from}: waiting - the mission resumes if control comes back (AUTO or GUIDED), "
+                    f"ends once the aircraft is home otherwise")
+
+    def _failsafe_step(self) -> None:
+        mode = self.link.mode
+        if mode in CONTROL_MODES:
+            self.failsafes[-1]["outcome"] = "resumed"
+            self.phase = self._failsafe_from
+            self.report(f"control back ({mode}) at {self._t_s:.0f} s: resuming the {self.phase}")
+            if self.phase == "search" and self._last_reposition is not None:
+                self.link.reposition(*self._last_reposition[:3], radius_m=self._last_reposition[3])
+            return
+        if self._position is None:
+            return
+        d = math.hypot(self._position[0] - self._home_en[0], self._position[1] - self._home_en[1])
+        if d > self.config.loiter_radius_m + HOME_REACHED_MARGIN_M:
+            return
+        if self._t_failsafe_home_s is None:
+            self._t_failsafe_home_s = self.t_home_s = self._t_s
+            self.report(f"home in the failsafe at {self._t_s:.0f} s: waiting {FAILSAFE_WAIT_S:g} s for control back")
+        elif self._t_s - self._t_failsafe_home_s >= FAILSAFE_WAIT_S:
+            self.failsafes[-1]["outcome"] = "ended"
+            self.failures.append(f"the autopilot's failsafe ({mode}) brought the aircraft home; control did not "
+                                 f"come back within {FAILSAFE_WAIT_S:g} s")
+            self.report(f"{self.failures[-1]}: mission ended")
+            if self.terminated is None:
+                self.terminated, self.t_end_search_s = "vehicle_failsafe", self._failsafe_t_s()
+            self._finish()
+
+    def _failsafe_t_s(self) -> float:
+        return self.failsafes[-1]["t_s"] if self.failsafes else self._t_s
+
+    # ------------------------------------------------------------ resuming
+    def resume_from(self, out_dir) -> dict:
+        """Pick up the mission a killed process left in its run folder `out_dir` (checkpoint.py):
+        its frames, positions and estimates replayed; the phase taken up once the vehicle is found."""
+        state = checkpoint.restore(self, out_dir)
+        self._resume_state = state
+        self.decisions = state.get("decisions", 0)
+        return state
+
+    def _resume(self) -> None:
+        s, self._resume_state = self._resume_state, None
+        phase = s.get("phase")
+        if phase not in FLYING_PHASES:
+            self.report(f"resuming: the mission was in phase {phase}: starting it again")
+            return
+        self.t_start_s = s.get("t_start_s")
+        self._takeoff_alt_m = s.get("takeoff_alt_m")
+        self._scan_last_seq = s.get("scan_last_seq")
+        self._launch_said = set(s.get("launch_said", ()))
+        self._scan_progressed = True  # the vehicle flies this mission: no rejection to watch for
+        self.terminated = s.get("terminated")
+        self.t_end_search_s = s.get("t_end_search_s")
+        if s.get("last_reposition") is not None:
+            self._last_reposition = tuple(s["last_reposition"])
+        phase = "search" if phase == "failsafe" and s.get("failsafe_from") == "search" else phase
+        phase = "scan" if phase == "failsafe" else phase
+        self.phase = phase
+        n = sum(self.frames_kept.values())
+        self.report(f"resumed in phase {phase} ({n} frames, {self.decisions} decisions from the run folder), "
+                    f"vehicle in {self.link.mode}")
+        if phase == "return":
+            self._pending_rtl = self.link.return_to_launch()
+            self._t_return_s = self._t_s
+        elif phase == "search" and self._last_reposition is not None and self.link.mode not in FAILSAFE_MODES:
+            self.link.reposition(*self._last_reposition[:3], radius_m=self._last_reposition[3])
+
+    def _checkpoint(self) -> None:
+        """Write mission_state.json when the phase or a decision changes (logs only)."""
+        if self.logs is None or self._resume_state is not None:
+            return
+        key = (self.phase, self.decisions, self.terminated, self.planner.phase, len(self._launch_said))
+        if key == self._saved:
+            return
+        self._saved = key
+        checkpoint.save_state(self.logs.out_dir, {
+            "phase": self.phase, "failsafe_from": self._failsafe_from, "t_s": self._t_s,
+            "t_start_s": self.t_start_s, "takeoff_alt_m": self._takeoff_alt_m, "scan_last_seq": self._scan_last_seq,
+            "launch_said": sorted(self._launch_said), "decisions": self.decisions, "terminated": self.terminated,
+            "t_end_search_s": self.t_end_search_s, "planner_phase": self.planner.phase,
+            "t_budget0_s": getattr(self.planner, "_t0", None), "last_reposition": self._last_reposition})
 
     # ------------------------------------------------------------ estimates
     def _record_estimates(self, t_s: float) -> None:

@@ -20,10 +20,14 @@ REGION_COLUMNS = ("t_s", "mac", "region90_m2", "polygon_en")  # polygon: "e,n e,
 
 
 class _CsvLog:
-    def __init__(self, path: Path, columns: tuple[str, ...], flush_rows: bool = True):
-        self._fh = open(path, "w", newline="")
+    def __init__(self, path: Path, columns: tuple[str, ...], flush_rows: bool = True, append: bool = False):
+        append = append and path.is_file() and path.stat().st_size > 0
+        if append:
+            _cut_partial_row(path)
+        self._fh = open(path, "a" if append else "w", newline="")
         self._writer = csv.writer(self._fh)
-        self._writer.writerow(columns)
+        if not append:
+            self._writer.writerow(columns)
         self._fh.flush()
         self._flush_rows = flush_rows
 
@@ -37,18 +41,26 @@ class _CsvLog:
             self._fh.close()
 
 
+def _cut_partial_row(path: Path) -> None:
+    """A process killed mid-row leaves a line without its newline: drop it before appending."""
+    data = path.read_bytes()
+    if not data.endswith(b"\n"):
+        path.write_bytes(data[: data.rfind(b"\n") + 1])
+
+
 class MissionLogs:
     """Opens the CSV logs in `out_dir`; `close()` is idempotent. regions: also `regions.csv`, the 90 %
-    credible region of every estimate (a locator that gives one)."""
+    credible region of every estimate (a locator that gives one). append: carry on the logs already
+    there (a resumed mission, `cosim search --resume`), else start them afresh."""
 
-    def __init__(self, out_dir: Path, flush_rows: bool = True, regions: bool = False):
+    def __init__(self, out_dir: Path, flush_rows: bool = True, regions: bool = False, append: bool = False):
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.out_dir = out_dir
-        self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS, flush_rows)
-        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows)
-        self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows)
-        self.regions = _CsvLog(out_dir / "regions.csv", REGION_COLUMNS, flush_rows) if regions else None
+        self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS, flush_rows, append)
+        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows, append)
+        self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows, append)
+        self.regions = _CsvLog(out_dir / "regions.csv", REGION_COLUMNS, flush_rows, append) if regions else None
 
     def close(self) -> None:
         for log in (self.track, self.packets, self.estimates, self.regions):

@@ -137,6 +137,13 @@ class Battery:
         self._consumed_wh += v * dq_ah
         self._soc = max(0.0, self._soc - dq_ah / self.capacity_ah)
 
+    def lose_charge(self, fraction: float) -> None:
+        """A failing cell: `fraction` (0..1) of the charge left is gone at once (a fault, not a discharge)."""
+        f = _number("fraction", fraction, positive=False)
+        if f > 1.0:
+            raise UserError(f"battery charge loss must be in 0..1, got {fraction!r}")
+        self._soc *= 1.0 - f
+
     # -------------------------------------------------------------- readings
 
     @property

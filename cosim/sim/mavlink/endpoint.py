@@ -312,7 +312,8 @@ class MavlinkVehicle:
             alt = self.origin.alt_m + f.up_m
             vn, ve, _ = f.vel_ned_mps
             cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
-            self._send(m.gps_raw_int_encode(int(round(f.t_s * 1e6)), mavlink2.GPS_FIX_TYPE_3D_FIX, lat, lon,
+            fix_type = mavlink2.GPS_FIX_TYPE_3D_FIX if f.satellites >= 4 else mavlink2.GPS_FIX_TYPE_NO_FIX
+            self._send(m.gps_raw_int_encode(int(round(f.t_s * 1e6)), fix_type, lat, lon,
                                             int(round(alt * 1000)), 90, 150, int(round(math.hypot(vn, ve) * 100)),
                                             cog, f.satellites, int(round(alt * 1000)), int(round(f.h_acc_m * 1000)),
                                             int(round(f.v_acc_m * 1000)), 100, 0, 0))
