@@ -109,37 +109,62 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
     out_dir.mkdir(parents=True, exist_ok=True)
     world = World(scenario)
     vehicle = world.vehicle
-    vehicle_end, onboard_end = memory_pipe(clock=lambda: vehicle.t_s)
-    world.mav.attach(vehicle_end)
-    link = Link(onboard_end)
-    if signing_key is not None:
-        # Both timestamps from the simulation's clock on SYSTEM_TIME's epoch: deterministic.
-        world.mav.require_signing(signing_key)
-        world.mav.accept_commands_from([(ONBOARD_SYSID, ONBOARD_COMPID)])
-        link.require_signing(signing_key, unix_clock=lambda: LOG_EPOCH_S + vehicle.t_s)
-    tlog = None
-    if full_logs:
-        tlog = TlogWriter(out_dir / "flight.tlog")
-        link.add_hook(tlog.record)
+    faulted = None
+    frames = WorldFrames(world)
+    if scenario.faults:
+        from cosim.fault_run import FaultedRun
+
+        faulted = FaultedRun(scenario, world, frames)
+        frames = faulted.frames
+    tlog = TlogWriter(out_dir / "flight.tlog") if full_logs else None
     # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
     # the summary is what it needs, and a write per row costs a batch ~3 % of its time.
-    logs = MissionLogs(out_dir, flush_rows=full_logs, regions=scenario.planner.method == "bayes")
-    mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
-                      np.random.default_rng(world.onboard_seed))
+    # A run whose onboard process is killed flushes them row by row, as `cosim search` does.
+    flush_rows = full_logs or (faulted is not None and faulted.restarting)
+
+    def onboard(rng, resume: bool):
+        """The onboard process: its link on a fresh memory pipe, its logs, its mission."""
+        vehicle_end, onboard_end = memory_pipe(clock=lambda: vehicle.t_s) if faulted is None else faulted.pipe()
+        world.mav.attach(vehicle_end)
+        link = Link(onboard_end)
+        if signing_key is not None:
+            # Both timestamps from the simulation's clock on SYSTEM_TIME's epoch: deterministic.
+            world.mav.require_signing(signing_key)
+            world.mav.accept_commands_from([(ONBOARD_SYSID, ONBOARD_COMPID)])
+            link.require_signing(signing_key, unix_clock=lambda: LOG_EPOCH_S + vehicle.t_s)
+        if tlog is not None:
+            link.add_hook(tlog.record)
+        logs = MissionLogs(out_dir, flush_rows=flush_rows, regions=scenario.planner.method == "bayes", append=resume)
+        mission = Mission(link, frames, mission_config(scenario), logs, rng)
+        if resume:
+            mission.resume_from(out_dir)
+        return link, logs, mission
+
+    link, logs, mission = onboard(np.random.default_rng(world.onboard_seed), False)
     limit_s = time_limit_s(scenario)
     mav = world.mav
     try:
         while not mission.finished and vehicle.t_s < limit_s:
             vehicle.step(AIRFRAME_STEPS_PER_TICK)
             world.record_position()
+            event = None if faulted is None else faulted.tick(vehicle.t_s)
+            if event == "kill":  # as kill -9: what the process held in memory is gone, its logs are on disk
+                faulted.retire(link, mission)
+                logs.close()
+                mav.attach(None)
+            elif event == "start":
+                link, logs, mission = onboard(faulted.onboard_rng(), True)
             mav.tick()
-            mission.tick()
+            if faulted is None or faulted.onboard_up:
+                mission.tick()
     finally:
         logs.close()
         if tlog is not None:
             tlog.close()
     wall_s = time.perf_counter() - wall0
     summary = summarise(scenario, world, mission, link, wall_s)
+    if faulted is not None:  # only then: a clean run's summary stays as it was
+        summary["faults"] = faulted.summary(mission, link, out_dir)
     if signing_key is not None:  # only then: an unsigned run's summary stays as it was
         summary["signing"] = {"vehicle_refused": world.mav.refused, "onboard_refused": link.refused,
                               "onboard_other_sources": link.other_sources}

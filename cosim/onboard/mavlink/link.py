@@ -33,6 +33,8 @@ its `autopilot` field picks the command flavour:
 Every command is a `PendingCommand`: sent at once, re-sent every
 `retry_interval_s` (on the link's clock) until its COMMAND_ACK, and after
 `max_tries` sends without an answer it ends with `.error` = "timed out".
+While a vehicle once heard is silent for more than HOLD_WHEN_SILENT_S (the
+link is down) nothing is re-sent or given up: it goes again when the link is back.
 Missions (`PendingMission`) and parameters (`PendingParam`) follow the same rule.
 These objects, and the mission-upload protocol, are in `pending.py`.
 
@@ -124,6 +126,10 @@ STATUSTEXT_CHARS = 50
 STATUSTEXT_HOLD_S = 1.0
 RETRY_INTERVAL_S = 1.0
 MAX_TRIES = 5
+# A vehicle heard before and silent this long (link clock): the link is down, and a command in flight
+# waits for it to come back (then it is sent again) instead of timing out - it is neither lost nor
+# given up while nobody can answer.
+HOLD_WHEN_SILENT_S = 2.5
 
 # ArduPlane names -> PX4 (main, sub) for the modes a mission uses.
 _PX4_EQUIVALENT = {
@@ -512,6 +518,8 @@ class Link:
     def _service_retries(self, now_s: float) -> None:
         if self._upload.mission is None and not any(self._commands.values()) and not any(self._params.values()):
             return  # the common tick: nothing awaits an answer
+        if self.last_heartbeat_s is not None and now_s - self.last_heartbeat_s > HOLD_WHEN_SILENT_S:
+            return  # the link is down: what awaits an answer is held, neither re-sent nor given up, until it is back
         for queue in self._commands.values():
             for pending in list(queue):
                 if not pending._due(now_s):

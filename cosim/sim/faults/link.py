@@ -30,7 +30,7 @@ class FaultyEnd:
         self.inner = inner
         self.description = f"{inner.description} (with faults)"
         self.direction = direction
-        self._windows = Windows([f for f in faults if f.direction in ("both", direction)], log)
+        self._windows = Windows([f for f in faults if f.direction in ("both", direction)])
         self._rng = rng
         self._log = log
         self._queue: list[tuple[float, int, bytes]] = []

@@ -22,13 +22,13 @@ class FaultLog:
 
 
 class Windows:
-    """Says once when each fault of a list begins and ends (polled with the vehicle time)."""
+    """Which faults of a list are active (polled with the vehicle time); with a log, says once when each
+    begins and ends."""
 
-    def __init__(self, faults, log: FaultLog, describe=None):
+    def __init__(self, faults, log: FaultLog | None = None):
         self._faults = list(faults)
-        self._log = log
+        self._log = log  # None: say nothing (another Windows over the same faults does)
         self._state = [0] * len(self._faults)  # 0 before, 1 active, 2 over
-        self._describe = describe
 
     def active(self, t_s: float) -> list:
         out = []
@@ -36,10 +36,12 @@ class Windows:
             s = self._state[i]
             if s == 0 and t_s >= f.start_s:
                 self._state[i] = s = 1
-                self._log.fired(t_s, f.kind, "began: " + f.describe())
+                if self._log is not None:
+                    self._log.fired(t_s, f.kind, "began: " + f.describe())
             if s == 1 and t_s >= f.end_s:
                 self._state[i] = s = 2
-                self._log.fired(t_s, f.kind, "ended")
+                if self._log is not None:
+                    self._log.fired(t_s, f.kind, "ended")
             if s == 1:
                 out.append(f)
         return out

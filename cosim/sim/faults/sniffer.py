@@ -39,7 +39,7 @@ class FaultyFrames:
 
     def __init__(self, inner, faults, rng, log: FaultLog):
         self.inner = inner
-        self._windows = Windows([f for f in faults if f.kind in SNIFFER_KINDS], log)
+        self._windows = Windows([f for f in faults if f.kind in SNIFFER_KINDS])
         self._rng = rng
         self._log = log
         self.delivered = 0

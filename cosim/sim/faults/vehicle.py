@@ -114,7 +114,7 @@ class VehicleFaults:
 
     def __init__(self, faults, hooks: VehicleFaultHooks, log: FaultLog):
         self._faults = [f for f in faults if f.kind in VEHICLE_KINDS]
-        self._windows = Windows(self._faults, log)
+        self._windows = Windows(self._faults)
         self._hooks = hooks
         self._log = log
         self._on: set[int] = set()
