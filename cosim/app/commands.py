@@ -166,8 +166,10 @@ def vehicle_main(args) -> int:
 
 # ------------------------------------------------------------------- search
 def search_arguments(p) -> None:
-    p.add_argument("--connect", required=True, help="the vehicle's MAVLink URL, e.g. tcp:127.0.0.1:5760")
-    p.add_argument("--sniffer", required=True, help="sim:SCENARIO | pcap:FILE | iface:NAME")
+    p.add_argument("--connect", help="the vehicle's MAVLink URL, e.g. tcp:127.0.0.1:5760 (required unless --resume)")
+    p.add_argument("--sniffer", help="sim:SCENARIO | pcap:FILE | iface:NAME (required unless --resume)")
+    p.add_argument("--resume", metavar="DIR", help="pick up the mission a stopped or killed `cosim search` left in "
+                                                   "its run folder DIR (same link, sniffer and scenario unless given)")
     p.add_argument("--scenario", help="scenario with the area and the parameters (default: the sim: one)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE", help="override a scenario value")
     p.add_argument("--out", help="run folder (default runs/search-NAME)")
@@ -178,9 +180,38 @@ def search_arguments(p) -> None:
     _signing_arg(p, "sign every command, ignore telemetry not signed with the key")
 
 
+SEARCH_ARGS_FILE = "search_args.json"  # how a run folder's mission was started, for --resume
+
+
+def _resume_args(args) -> None:
+    """Fill the arguments --resume DIR leaves out from how DIR's mission was started."""
+    folder = Path(args.resume)
+    try:
+        saved = json.loads((folder / SEARCH_ARGS_FILE).read_text())
+    except FileNotFoundError:
+        raise UserError(f"--resume {folder}: no {SEARCH_ARGS_FILE} there (not the run folder of a cosim search)") from None
+    except (json.JSONDecodeError, OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"--resume {folder}: {SEARCH_ARGS_FILE} cannot be read ({exc})") from None
+    for key in ("connect", "sniffer", "scenario"):
+        if getattr(args, key) is None:
+            setattr(args, key, saved.get(key))
+    args.set = args.set or list(saved.get("set", []))
+    args.out = str(folder)
+
+
+def _absolute_source(spec: str) -> str:
+    """sim:/pcap: with the file's absolute path, so --resume works from any directory."""
+    kind, sep, rest = spec.partition(":")
+    return f"{kind}:{Path(rest).resolve()}" if kind in ("sim", "pcap") and sep else spec
+
+
 def search_main(args) -> int:
     from cosim.app.search import run_search
 
+    if args.resume is not None:
+        _resume_args(args)
+    if args.connect is None or args.sniffer is None:
+        raise UserError("--connect and --sniffer are needed (or --resume DIR of an earlier search)")
     path = args.scenario
     if path is None:
         kind, _, rest = args.sniffer.partition(":")
@@ -189,8 +220,13 @@ def search_main(args) -> int:
         path = rest
     scenario = load_scenario(path, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
+    if args.resume is None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / SEARCH_ARGS_FILE).write_text(json.dumps({
+            "connect": args.connect, "sniffer": _absolute_source(args.sniffer), "set": list(args.set),
+            "scenario": None if args.scenario is None else str(Path(args.scenario).resolve())}) + "\n")
     summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
-                         signing_key=_signing_key(args))
+                         signing_key=_signing_key(args), resume=args.resume is not None)
     if summary["terminated"] == "home_far":  # the vehicle and the scenario are not at one place: the user's to fix
         raise UserError(f"{summary['failures'][-1]} ({out / 'summary.json'} written)")
     print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))

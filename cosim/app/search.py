@@ -143,13 +143,15 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
 
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
-               signing_key: bytes | None = None) -> dict:
+               signing_key: bytes | None = None, resume: bool = False) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
     then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
     progress and failures as they happen (default: printed to stderr). signing_key: sign the
     link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
+    resume: pick up the mission a killed `cosim search` left in `out_dir` (its frames, positions,
+    estimates and phase: onboard/checkpoint.py), its logs carried on rather than started afresh.
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
@@ -159,15 +161,20 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     link = Link(transport)
     if signing_key is not None:
         link.require_signing(signing_key)
-    tlog = TlogWriter(out_dir / "flight.tlog")
+    tlog = TlogWriter(out_dir / "flight.tlog", append=resume)
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir)
+    logs = MissionLogs(out_dir, append=resume)
     wall0 = time.monotonic()
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
-        mission = Mission(link, frames, search_config(scenario), logs,
-                          np.random.default_rng(seed_streams(scenario.seed)["onboard"]), report=say)
+        onboard_seed = seed_streams(scenario.seed)["onboard"]
+        rng = np.random.default_rng(onboard_seed.spawn(1)[0] if resume else onboard_seed)
+        mission = Mission(link, frames, search_config(scenario), logs, rng, report=say)
+        if resume:
+            state = mission.resume_from(out_dir)
+            say(f"resuming the mission of {out_dir}: phase {state.get('phase')}, "
+                f"{sum(mission.frames_kept.values())} frames placed, {mission.decisions} decisions")
         while not mission.finished:
             mission.tick()
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:

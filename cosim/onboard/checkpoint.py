@@ -16,6 +16,7 @@ import os
 from pathlib import Path
 
 from cosim.errors import UserError
+from cosim.onboard.locate.planner import Estimate
 
 STATE_FILE = "mission_state.json"
 STATE_VERSION = 1
@@ -89,9 +90,16 @@ def restore(mission, out_dir: Path) -> dict:
         m.placed_frames.setdefault(mac, []).append((t, e, n, up))
     if state.get("planner_phase") in ("search", "done"):
         p.notify_scan_done(t_end if t_end is not None else 0.0)
+    last = {}
     for r in read_rows(out_dir / "estimates.csv"):
         t = float(r["t_s"])
         m.estimate_history.append((t, r["mac"], float(r["east_m"]), float(r["north_m"])))
         if r["converged"] == "1" and r["mac"] not in m.first_fix_t_s:
             m.first_fix_t_s[r["mac"]] = t
+        last[r["mac"]] = r
+    for mac, r in last.items():  # the estimate stands until the next decision makes a new one
+        if mac not in p.estimates:
+            p.estimates[mac] = Estimate(float(r["t_s"]), float(r["east_m"]), float(r["north_m"]),
+                                        int(r["n_measurements"]), r["converged"] == "1")
+            m._last_est[mac] = None
     return state

@@ -33,12 +33,12 @@ def encode_record(t_us: int, raw: bytes) -> bytes:
 class TlogWriter:
     """Append-only .tlog file. `record(direction, raw, t_s)` matches `Link.add_hook`."""
 
-    def __init__(self, path: str | Path, epoch_s: float = DEFAULT_EPOCH_S):
+    def __init__(self, path: str | Path, epoch_s: float = DEFAULT_EPOCH_S, append: bool = False):
         self.path = Path(path)
         self.epoch_s = epoch_s
         self.records = 0
         self._last_us = 0
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, "ab" if append else "wb")  # append: a resumed mission carries on its log
 
     def write(self, t_s: float, raw: bytes) -> None:
         """Write one packet stamped with vehicle time `t_s` (s since boot)."""
