@@ -86,7 +86,6 @@ class SimVehicleHooks:
         self._gps = _FaultyGps(mav.gps)
         mav.gps = self._gps
         mav.ekf = _FaultyEkf(mav.ekf, self._gps)
-        self._sag_ohm = 0.0
 
     def gps_lost(self, lost: bool) -> None:
         self._gps.lost = bool(lost)
@@ -99,11 +98,7 @@ class SimVehicleHooks:
         self.vehicle.battery.lose_charge(fraction)
 
     def voltage_sag(self, sag_v: float) -> None:
-        b = self.vehicle.battery
-        b.internal_resistance_ohm -= self._sag_ohm
-        # A sag of sag_v at the current now drawn (cruise): a weak, cold or ageing pack's resistance.
-        self._sag_ohm = sag_v / max(1.0, abs(b.current_a)) if sag_v > 0 else 0.0
-        b.internal_resistance_ohm += self._sag_ohm
+        self.vehicle.battery.sag_v = float(sag_v)
 
     def gust(self, start_s: float, duration_s: float, amplitude_mps: float, from_deg: float) -> None:
         self.vehicle.airframe.set_gust(start_s, duration_s, amplitude_mps, from_deg)

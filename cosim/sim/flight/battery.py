@@ -119,6 +119,7 @@ class Battery:
         self._consumed_ah = 0.0
         self._consumed_wh = 0.0
         self._voltage_v = self.open_circuit_voltage_v
+        self.sag_v = 0.0  # a fault's extra drop at the terminals (a weak, cold or damaged pack), V
 
     # -------------------------------------------------------------- dynamics
 
@@ -129,7 +130,7 @@ class Battery:
         current (left-point rule); energy and charge are accumulated with it.
         """
         i = float(current_a)
-        v = self.cells * ocv_per_cell(self._soc) - i * self.internal_resistance_ohm
+        v = self.cells * ocv_per_cell(self._soc) - i * self.internal_resistance_ohm - self.sag_v
         self._current_a = i
         self._voltage_v = v
         dq_ah = i * dt_s / 3600.0
@@ -162,7 +163,7 @@ class Battery:
 
     def voltage_at(self, current_a: float) -> float:
         """Terminal voltage now if current_a were drawn, V."""
-        return self.open_circuit_voltage_v - current_a * self.internal_resistance_ohm
+        return self.open_circuit_voltage_v - current_a * self.internal_resistance_ohm - self.sag_v
 
     @property
     def current_a(self) -> float:
