@@ -47,6 +47,8 @@ class FaultedRun:
         self.link_stats = {"sent": 0, "received": 0}
         self.outages: list = []
         self.failsafes: list = []
+        self.flagged: dict[str, int] = {}  # of the processes that are gone
+        self.invalid: dict[str, int] = {}
 
     @property
     def restarting(self) -> bool:
@@ -86,6 +88,10 @@ class FaultedRun:
         self.link_stats["received"] += link.received
         self.outages += mission.watch.outages
         self.failsafes += mission.failsafes
+        for mine, theirs in ((self.flagged, mission.frames_flagged), (self.invalid, mission.frames_invalid)):
+            for k, v in theirs.items():
+                if k != "restored":  # the rows a resumed process found flagged: counted by the one that wrote them
+                    mine[k] = mine.get(k, 0) + v
 
     def summary(self, mission, link, out_dir) -> dict:
         s = self.scenario
@@ -104,11 +110,19 @@ class FaultedRun:
                 "restarts": self.restarts,
                 "link_outages": [list(o) for o in self.outages + mission.watch.outages],
                 "failsafes": self.failsafes + mission.failsafes,
-                "frames_flagged": dict(sorted(mission.frames_flagged.items())),
-                "frames_invalid": dict(sorted(mission.frames_invalid.items())),
+                "frames_flagged": _merged(self.flagged, mission.frames_flagged),
+                "frames_invalid": _merged(self.invalid, mission.frames_invalid),
                 "mavlink_sent": self.link_stats["sent"] + link.sent,
                 "mavlink_received": self.link_stats["received"] + link.received,
             },
             "frames": {"sniffer_delivered": delivered, "packets_csv_rows": rows,
                        "lost": max(0, delivered - rows)},
         }
+
+
+def _merged(gone: dict, now: dict) -> dict:
+    out = dict(gone)
+    for k, v in now.items():
+        if k != "restored":
+            out[k] = out.get(k, 0) + v
+    return dict(sorted(out.items()))
