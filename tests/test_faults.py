@@ -237,7 +237,6 @@ def test_vehicle_faults_reach_the_telemetry_and_the_airframe(small):
     assert all(abs(d) < 3.0 for t, d in offset if 5.5 < t < 7.0)          # the estimate: metres from the truth
     assert all(abs(d - 40.0) < 3.0 for t, d in offset if 7.2 < t < 10.0)  # the glitch: 40 m east
     assert all(abs(d) < 3.0 for t, d in offset if 10.2 < t < 12.0)
-    assert all(m.h_acc >= 39_000 for t, m in gps if 7.3 < t < 10)
     status = [(t, m) for t, m in seen if m.get_type() == "SYS_STATUS"]
     pct = {round(t): m.battery_remaining for t, m in status}
     assert pct[13] <= 0.62 * pct[11] + 1

@@ -10,8 +10,9 @@ its position left empty, and not given to the locator) when:
   MAX_H_ACC_M (a glitch), at the last report at or before the frame, or in any
   report of the GPS_DOUBT_S after it already received;
 - position_jump: the reported position jumped more than JUMP_M (plus 5 m/s of
-  manoeuvre per second between reports) from where the last report was heading,
-  within GPS_DOUBT_S of the frame.
+  manoeuvre per second between reports) from where the last report was heading
+  (a GPS glitch the autopilot's EKF followed): from that jump to the jump back, or
+  for GLITCH_MAX_S when none comes, and GPS_DOUBT_S either side.
 
 `frame_problem` refuses frames no receiver hears: a broken address, an RSSI
 outside what a radio reports, a time that is not a number or far from now.
@@ -29,6 +30,7 @@ MAX_FIX_GAP_S = 1.0
 MAX_H_ACC_M = 10.0
 GPS_DOUBT_S = 1.5
 JUMP_M = 20.0
+GLITCH_MAX_S = 120.0
 RSSI_RANGE_DBM = (-120, 0)
 FRAME_PAST_S = 3600.0
 FRAME_FUTURE_S = 5.0
@@ -57,6 +59,7 @@ class PositionTrust:
         self._gps_problem: list[str | None] = []  # and what was wrong with each
         self._doubt: list[tuple[float, str]] = []  # (t, reason) of bad GPS reports and jumps
         self._last: tuple | None = None
+        self._glitches: list[list] = []  # [t_jump, t_jump_back or None]
 
     def on_position(self, t_s: float, east_m: float, north_m: float, ve_mps: float, vn_mps: float) -> None:
         """A position report (ENU m, velocity m/s): a jump from where the last one was heading is doubted."""
@@ -67,6 +70,11 @@ class PositionTrust:
             dt = t_s - last[0]
             if math.hypot(east_m - last[1] - last[3] * dt, north_m - last[2] - last[4] * dt) > JUMP_M + 5.0 * dt:
                 self._doubt.append((t_s, "position_jump"))
+                # A jump opens a glitch; the jump back closes it (else it is taken as true after GLITCH_MAX_S).
+                if self._glitches and self._glitches[-1][1] is None and t_s - self._glitches[-1][0] <= GLITCH_MAX_S:
+                    self._glitches[-1][1] = t_s
+                else:
+                    self._glitches.append([t_s, None])
         self._last = (t_s, east_m, north_m, ve_mps, vn_mps)
         self._fix_t.append(t_s)
 
@@ -88,6 +96,12 @@ class PositionTrust:
         g = bisect.bisect_right(self._gps_t, t_s)
         if g > 0 and self._gps_problem[g - 1] is not None:
             return self._gps_problem[g - 1]
+        for t0, t1 in reversed(self._glitches):
+            end = t0 + GLITCH_MAX_S if t1 is None else t1
+            if t0 - GPS_DOUBT_S <= t_s <= end + GPS_DOUBT_S:
+                return "position_jump"
+            if end < t_s:
+                break
         for t, why in reversed(self._doubt):
             if t < t_s - GPS_DOUBT_S:
                 break

@@ -1,29 +1,25 @@
 """The aircraft, hurt: GPS loss and glitch, a failing cell, voltage sag, a gust.
 
 `VehicleFaults` turns the scenario's faults into calls on `VehicleFaultHooks`, the
-few things a failure does to the simulated vehicle; `SimVehicleHooks` does them to
-our MAVLink vehicle (`sim/mavlink/endpoint.py`) and its battery and airframe. What
-the vehicle then does about it (its failsafes) is the vehicle's business.
+few things a failure does to the simulated vehicle; `SimVehicleHooks` makes them
+through our MAVLink vehicle's own fault hooks (`sim/mavlink/endpoint.py`,
+docs/failsafes.md) and the airframe's gust. What the vehicle then does about it
+(dead reckoning, its failsafes: FS_LONG_ACTN, BATT_FS_*) is the vehicle's business.
 
-GPS loss: the receiver has no fix (GPS_RAW_INT fix type NO_FIX, no satellites) and
-the autopilot's position (GLOBAL_POSITION_INT) is dead reckoning, drifting away at
-DEAD_RECKONING_DRIFT_MPS. GPS glitch: fix and estimate jump `offset_m` towards
-`bearing_deg` (the autopilot's EKF follows the glitched receiver: the worst case),
-and the receiver's own accuracy claim (h_acc) rises to the size of the jump.
+GPS loss: no fix (GPS_RAW_INT NO_FIX), dead reckoning. GPS glitch: fix, estimate and
+navigation jump `offset_m` towards `bearing_deg` (the EKF follows the glitched
+receiver: the worst case). Capacity loss: `percent` of the charge left is gone
+at once. Voltage sag: `sag_v` off the terminal voltage while it lasts.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Protocol
 
 from cosim.sim.faults.log import FaultLog, Windows
 
 VEHICLE_KINDS = ("gps_loss", "gps_glitch", "battery_capacity_loss", "voltage_sag", "gust")
-DEAD_RECKONING_DRIFT_MPS = 1.0  # position error growth without GPS (wind estimate error, assumed)
-DEAD_RECKONING_BEARING_DEG = 135.0
-NO_FIX_H_ACC_M = 99.0
 
 
 class VehicleFaultHooks(Protocol):
@@ -34,74 +30,27 @@ class VehicleFaultHooks(Protocol):
     def gust(self, start_s: float, duration_s: float, amplitude_mps: float, from_deg: float) -> None: ...
 
 
-class _FaultyGps:
-    """The endpoint's GPS receiver (gps.GpsModel) with loss and glitch."""
-
-    def __init__(self, inner):
-        self.inner = inner
-        self.lost = False
-        self.offset_en = (0.0, 0.0)
-        self.offset_h_acc_m = 0.0
-
-    def due(self, t_s: float) -> bool:
-        return self.inner.due(t_s)
-
-    def fix(self, t_s, east_m, north_m, up_m, vel_ned_mps):
-        f = self.inner.fix(t_s, east_m, north_m, up_m, vel_ned_mps)
-        if self.lost:
-            return replace(f, satellites=0, h_acc_m=NO_FIX_H_ACC_M, v_acc_m=NO_FIX_H_ACC_M)
-        if self.offset_en != (0.0, 0.0):
-            return replace(f, east_m=f.east_m + self.offset_en[0], north_m=f.north_m + self.offset_en[1],
-                           h_acc_m=max(f.h_acc_m, self.offset_h_acc_m))
-        return f
-
-
-class _FaultyEkf:
-    """The autopilot's position estimate (gps.EkfPositionModel) dead reckoning or glitched."""
-
-    def __init__(self, inner, gps: _FaultyGps):
-        self.inner = inner
-        self._gps = gps
-        self._t_lost_s: float | None = None
-
-    def estimate(self, t_s, east_m, north_m, up_m):
-        e, n, u = self.inner.estimate(t_s, east_m, north_m, up_m)
-        if self._gps.lost:
-            if self._t_lost_s is None:
-                self._t_lost_s = t_s
-            d = DEAD_RECKONING_DRIFT_MPS * (t_s - self._t_lost_s)
-            b = math.radians(DEAD_RECKONING_BEARING_DEG)
-            return e + d * math.sin(b), n + d * math.cos(b), u
-        self._t_lost_s = None
-        de, dn = self._gps.offset_en
-        return e + de, n + dn, u
-
-
 class SimVehicleHooks:
-    """VehicleFaultHooks on the co-simulation's MavlinkVehicle (`mav`) and its Vehicle."""
+    """VehicleFaultHooks on the co-simulation's MavlinkVehicle (`mav`: its fault hooks, see
+    docs/failsafes.md) and the airframe (the gust)."""
 
     def __init__(self, mav):
         self.mav = mav
-        self.vehicle = mav.vehicle
-        self._gps = _FaultyGps(mav.gps)
-        mav.gps = self._gps
-        mav.ekf = _FaultyEkf(mav.ekf, self._gps)
 
     def gps_lost(self, lost: bool) -> None:
-        self._gps.lost = bool(lost)
+        self.mav.set_gps_available(not lost)
 
     def gps_offset(self, east_m: float, north_m: float) -> None:
-        self._gps.offset_en = (float(east_m), float(north_m))
-        self._gps.offset_h_acc_m = math.hypot(east_m, north_m)
+        self.mav.set_gps_glitch(east_m, north_m)
 
     def lose_charge(self, fraction: float) -> None:
-        self.vehicle.battery.lose_charge(fraction)
+        self.mav.lose_battery_capacity(fraction)
 
     def voltage_sag(self, sag_v: float) -> None:
-        self.vehicle.battery.sag_v = float(sag_v)
+        self.mav.set_battery_sag(sag_v)
 
     def gust(self, start_s: float, duration_s: float, amplitude_mps: float, from_deg: float) -> None:
-        self.vehicle.airframe.set_gust(start_s, duration_s, amplitude_mps, from_deg)
+        self.mav.vehicle.airframe.set_gust(start_s, duration_s, amplitude_mps, from_deg)
 
 
 class VehicleFaults:
