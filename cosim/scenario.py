@@ -142,6 +142,9 @@ class Scenario:
     budget: BudgetSpec
     overrides: tuple[str, ...] = field(default=())
     faults: tuple[FaultSpec, ...] = field(default=())  # cosim/faults.py; () in a clean run
+    # The simulated ArduPlane's failsafe and fence parameters, by ArduPlane name (docs/failsafes.md);
+    # what is not named keeps ArduPlane's default (every failsafe action off).
+    vehicle_params: tuple[tuple[str, float], ...] = field(default=())
 
     def with_seed(self, seed: int) -> "Scenario":
         from dataclasses import replace
@@ -347,12 +350,37 @@ def _bayes(sec: Section) -> BayesParams:
     return params
 
 
+def _vehicle_params(doc: Doc) -> tuple[tuple[str, float], ...]:
+    """vehicle_params: {FS_GCS_ENABL: 1, FS_LONG_ACTN: 1, ...}, each checked as the vehicle checks a PARAM_SET."""
+    from cosim.sim.mavlink.failsafe_params import FAILSAFE_PARAMS, FailsafeParams
+
+    items = doc.data.get("vehicle_params")
+    if items is None:
+        return ()
+    if not isinstance(items, dict):
+        raise doc.error(("vehicle_params",), f"must be a mapping of ArduPlane parameter names to values, "
+                                             f"got {type(items).__name__}")
+    params, out = FailsafeParams(), []
+    for name, value in items.items():
+        if name not in FAILSAFE_PARAMS:
+            raise doc.error(("vehicle_params", name), f"not a parameter of the simulated ArduPlane (known: "
+                                                      f"{', '.join(FAILSAFE_PARAMS)})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise doc.error(("vehicle_params", name), f"must be a number, got {value!r}")
+        try:
+            out.append((name, params.set(name, value)))
+        except UserError as exc:
+            raise doc.error(("vehicle_params", name), str(exc)) from None
+    return tuple(out)
+
+
 def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...] = ()) -> Scenario:
     top = Section(doc, ())
     name = top.text("name", path.stem if path else "scenario")
     seed = top.number("seed", 0, lo=0, hi=2**32 - 1, integer=True)
     area = _area(doc)
-    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget", "faults"}
+    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget", "faults",
+                 "vehicle_params"}
     gps_sec = Section(doc, ("gps",))
     gps = GpsSpec(gps_sec.number("rate_hz", 5.0, lo=1, hi=20), gps_sec.number("sigma_m", 2.5, lo=0, hi=20))
     gps_sec.done()
@@ -366,6 +394,7 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
         name=name, path=path, seed=seed, area=area, flight=_flight(doc, area), wind=_wind(doc),
         devices=_devices(doc, area), channel=_channel(doc, path.parent if path else None), gps=gps,
         planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides), faults=parse_faults(doc),
+        vehicle_params=_vehicle_params(doc),
     )
     top.done()
     if scenario.planner.multi == "single" and len(scenario.devices) > 1:

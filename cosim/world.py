@@ -105,6 +105,8 @@ class World:
         self.emitters, self.sniffer = build_radio(scenario)
         self.mav = MavlinkVehicle(self.vehicle, gps_rng=np.random.default_rng(streams["gps"]),
                                   gps_rate_hz=scenario.gps.rate_hz)
+        for name, value in scenario.vehicle_params:
+            self.mav.failsafe_params.set(name, value)
         self.track = TrackBuffer()
         self._heard_until_s = 0.0
         self.frames_heard = 0

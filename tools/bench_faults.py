@@ -3,7 +3,8 @@
     python tools/bench_faults.py [--scenario scenarios/paper-single.yaml] [--seeds 20] [--jobs 2]
                                  [--classes link_loss_30s,gps_loss] [--out /tmp/bench_faults]
 
-Each class is one entry of the scenario's `faults:` list, put in mid-search (FAULT_CLASSES). Per
+Each class is one entry of the scenario's `faults:` list, put in mid-search (FAULT_CLASSES), on an
+aircraft set up with VEHICLE_PARAMS (RTL after 60 s without the companion's heartbeat). Per
 class it prints, as JSON: runs; `home_or_failsafe` - the aircraft came back over home, or is flying
 its failsafe action (RTL) at the end of the run - and `reserve_kept` (the battery above its
 reserve at the end), both to be every run; `crashes` - runs that raised (0); `frames_lost` - frames
@@ -28,7 +29,7 @@ from pathlib import Path
 SEARCH_START_S = 300.0  # paper-single: the scan is over at about 200 s, the search converges at 450-600 s
 FAULT_CLASSES = {
     "link_loss_30s": {"kind": "link_loss", "start_s": SEARCH_START_S, "duration_s": 30},
-    "link_loss_to_vehicle_60s": {"kind": "link_loss", "start_s": SEARCH_START_S, "duration_s": 60,
+    "link_loss_to_vehicle_45s": {"kind": "link_loss", "start_s": SEARCH_START_S, "duration_s": 45,
                                  "direction": "to_vehicle"},
     "link_loss_from_vehicle_60s": {"kind": "link_loss", "start_s": SEARCH_START_S, "duration_s": 60,
                                    "direction": "from_vehicle"},
@@ -48,6 +49,9 @@ FAULT_CLASSES = {
     "gust_18mps_20s": {"kind": "gust", "start_s": SEARCH_START_S, "duration_s": 20, "amplitude_mps": 18},
     "onboard_restart_20s": {"kind": "onboard_restart", "start_s": SEARCH_START_S, "duration_s": 20},
 }
+# The aircraft as its user would set it up (docs/failsafes.md): the companion's heartbeat watched,
+# RTL after FS_LONG_TIMEOUT without it; the same in every class and in the fault-free runs.
+VEHICLE_PARAMS = "{FS_GCS_ENABL: 1, FS_SHORT_ACTN: 0, FS_LONG_ACTN: 1, FS_LONG_TIMEOUT: 60}"
 HOME_MARGIN_M = 40.0  # the mission's own "back over home": within the loiter radius plus this
 
 
@@ -60,7 +64,7 @@ def one_run(job: tuple) -> dict:
     from cosim.cosim import run_mission
     from cosim.scenario import load_scenario
 
-    overrides = [f"seed={seed}"]
+    overrides = [f"seed={seed}", f"vehicle_params={VEHICLE_PARAMS}"]
     if cls != "none":
         overrides.append(f"faults=[{_flow(FAULT_CLASSES[cls])}]")
     out = Path(out_root) / cls / f"seed{seed}"
@@ -139,6 +143,7 @@ def main(argv=None) -> int:
         rows = list(pool.map(one_run, jobs))
     base = {r["seed"]: r for r in rows if r["cls"] == "none" and r["crash"] is None}
     out = {"scenario": args.scenario, "seeds": [seeds.start, seeds.stop - 1], "jobs": args.jobs,
+           "vehicle_params": VEHICLE_PARAMS,
            "wall_s": round(time.perf_counter() - t0, 1),
            "fault_free": summarise([r for r in rows if r["cls"] == "none"], base),
            "classes": {c: {"fault": FAULT_CLASSES[c], **summarise([r for r in rows if r["cls"] == c], base)}

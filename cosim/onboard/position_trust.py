@@ -12,7 +12,8 @@ its position left empty, and not given to the locator) when:
 - position_jump: the reported position jumped more than JUMP_M (plus 5 m/s of
   manoeuvre per second between reports) from where the last report was heading
   (a GPS glitch the autopilot's EKF followed): from that jump to the jump back, or
-  for GLITCH_MAX_S when none comes, and GPS_DOUBT_S either side.
+  for GLITCH_MAX_S when none comes, and GPS_DOUBT_S either side; a jump within
+  RECOVERY_S of a bad GPS report is the estimate snapping back, doubted only there.
 
 `frame_problem` refuses frames no receiver hears: a broken address, an RSSI
 outside what a radio reports, a time that is not a number or far from now.
@@ -31,6 +32,7 @@ MAX_H_ACC_M = 10.0
 GPS_DOUBT_S = 1.5
 JUMP_M = 20.0
 GLITCH_MAX_S = 120.0
+RECOVERY_S = 3.0  # a jump this soon after a lost or degraded GPS report is the fix coming back
 RSSI_RANGE_DBM = (-120, 0)
 FRAME_PAST_S = 3600.0
 FRAME_FUTURE_S = 5.0
@@ -66,15 +68,18 @@ class PositionTrust:
         if self._fix_t and t_s <= self._fix_t[-1]:
             return
         last = self._last
-        if last is not None:
-            dt = t_s - last[0]
-            if math.hypot(east_m - last[1] - last[3] * dt, north_m - last[2] - last[4] * dt) > JUMP_M + 5.0 * dt:
-                self._doubt.append((t_s, "position_jump"))
-                # A jump opens a glitch; the jump back closes it (else it is taken as true after GLITCH_MAX_S).
-                if self._glitches and self._glitches[-1][1] is None and t_s - self._glitches[-1][0] <= GLITCH_MAX_S:
-                    self._glitches[-1][1] = t_s
-                else:
-                    self._glitches.append([t_s, None])
+        dt = None if last is None else t_s - last[0]
+        # Only between reports close in time: after a gap (the link was down) nothing is expected.
+        if dt is not None and dt <= MAX_FIX_GAP_S and math.hypot(
+                east_m - last[1] - last[3] * dt, north_m - last[2] - last[4] * dt) > JUMP_M + 5.0 * dt:
+            self._doubt.append((t_s, "position_jump"))
+            bad = [t for t, p in zip(self._gps_t[-3:], self._gps_problem[-3:]) if p is not None]
+            if bad and t_s - bad[-1] <= RECOVERY_S:
+                pass  # the estimate snapping back onto the GPS after a loss: not a glitch
+            elif self._glitches and self._glitches[-1][1] is None and t_s - self._glitches[-1][0] <= GLITCH_MAX_S:
+                self._glitches[-1][1] = t_s  # the jump back closes the glitch
+            else:
+                self._glitches.append([t_s, None])  # a jump opens one (taken as true after GLITCH_MAX_S)
         self._last = (t_s, east_m, north_m, ve_mps, vn_mps)
         self._fix_t.append(t_s)
 
