@@ -70,6 +70,25 @@ def test_a_bad_fault_in_the_file_names_its_line_and_the_command_exits_2(tmp_path
     assert not (out / "summary.json").exists()
 
 
+@pytest.mark.parametrize("params, where, what", [
+    ("{FS_LONG_ACTN: 3}", "vehicle_params.FS_LONG_ACTN", "not supported"),
+    ("{FS_LONG_TIMEOUT: 900}", "vehicle_params.FS_LONG_TIMEOUT", "outside 1..300"),
+    ("{FS_GCS_ENABLE: 1}", "vehicle_params.FS_GCS_ENABLE", "not a parameter"),
+    ("{FS_GCS_ENABL: on}", "vehicle_params.FS_GCS_ENABL", "must be a number"),
+    ("[1, 2]", "vehicle_params", "must be a mapping"),
+])
+def test_bad_vehicle_params_name_their_key_path(small, params, where, what):
+    with pytest.raises(UserError) as err:
+        load_scenario(small, [f"vehicle_params={params}"])
+    assert str(err.value).startswith(where) and what in str(err.value)
+
+
+def test_vehicle_params_reach_the_simulated_arduplane(small):
+    world = World(load_scenario(small, ["vehicle_params={FS_GCS_ENABL: 1, FS_LONG_TIMEOUT: 42}"]))
+    assert world.mav.failsafe_params["FS_GCS_ENABL"] == 1 and world.mav.failsafe_params["FS_LONG_TIMEOUT"] == 42
+    assert World(load_scenario(small)).mav.failsafe_params["FS_GCS_ENABL"] == 0   # ArduPlane's default: off
+
+
 def test_every_kind_parses_with_its_defaults(small):
     text = "[" + ", ".join(f"{{kind: {k}, start_s: {10 * i}, duration_s: 5}}" for i, k in enumerate(FAULT_KINDS)) + "]"
     faults = _faults(small, text)

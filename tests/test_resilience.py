@@ -178,3 +178,19 @@ def test_the_autopilots_own_failsafe_is_waited_out_resumed_from_or_ends_the_miss
     assert any("control back (GUIDED)" in s for s in said)
     assert world.vehicle.t_s - mission.t_home_s == pytest.approx(FAILSAFE_WAIT_S, abs=1.0)
     assert ap.mode == Mode.RTL    # the mission never fought the failsafe
+
+
+def test_a_link_lost_past_fs_long_timeout_sends_the_aircraft_home_by_itself(small, tmp_path):
+    scenario = load_scenario(small, ["vehicle_params={FS_GCS_ENABL: 1, FS_LONG_ACTN: 1, FS_LONG_TIMEOUT: 20}",
+                                     "faults=[{kind: link_loss, start_s: 60, duration_s: 150}]"])
+    s = run_mission(scenario, tmp_path / "run", full_logs=False, plots=False)
+    f = s["faults"]
+    modes = f["vehicle"]["modes"]
+    rtl = [t for t, m in modes if m == "RTL"]
+    assert rtl and 79.0 < rtl[0] < 83.0, modes   # the vehicle's own RTL, FS_LONG_TIMEOUT after the last heartbeat
+    (t_down, down_s), = f["onboard"]["link_outages"]
+    assert 149.0 < down_s < 156.0
+    # The mission found the aircraft in its failsafe when the link came back, waited at home, ended cleanly.
+    assert [x["outcome"] for x in f["onboard"]["failsafes"]] == ["ended"]
+    assert s["terminated"] == "vehicle_failsafe" and s["home_reached"] and s["energy"]["reserve_kept"]
+    assert f["frames"]["lost"] == 0

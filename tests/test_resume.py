@@ -22,7 +22,7 @@ import pytest
 from tests.test_cosim import SMALL
 from tests.test_search import free_udp_port
 
-SPEEDUP = 40.0
+SPEEDUP = 60.0
 
 
 def _cosim(*args, **kw) -> subprocess.Popen:
