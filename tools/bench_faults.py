@@ -70,7 +70,7 @@ def one_run(job: tuple) -> dict:
     out = Path(out_root) / cls / f"seed{seed}"
     try:
         scenario = load_scenario(scenario_path, overrides)
-        s = run_mission(scenario, out, full_logs=cls == "onboard_restart_20s", plots=False)
+        s = run_mission(scenario, out, full_logs=False, plots=False)
     except Exception:  # a crash of the co-simulation or the onboard process: counted, not hidden
         return {"cls": cls, "seed": seed, "crash": traceback.format_exc(limit=4)}
     f = s.get("faults", {})
@@ -130,6 +130,8 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--classes", default=",".join(FAULT_CLASSES))
     ap.add_argument("--out", default="/tmp/bench_faults")
+    ap.add_argument("--rows", help="JSON-lines file of the runs, one per line as each ends; the runs already "
+                                   "in it are not flown again (a long matrix survives an interruption)")
     args = ap.parse_args(argv)
     classes = [c for c in args.classes.split(",") if c]
     unknown = [c for c in classes if c not in FAULT_CLASSES]
@@ -139,8 +141,19 @@ def main(argv=None) -> int:
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = [(args.scenario, c, s, args.out) for c in ["none", *classes] for s in seeds]
     t0 = time.perf_counter()
+    rows = []
+    if args.rows and Path(args.rows).is_file():
+        rows = [json.loads(line) for line in Path(args.rows).read_text().splitlines() if line.strip()]
+        done = {(r["cls"], r["seed"]) for r in rows}
+        jobs = [j for j in jobs if (j[1], j[2]) not in done]
     with ProcessPoolExecutor(max_workers=args.jobs, initializer=_init_worker) as pool:
-        rows = list(pool.map(one_run, jobs))
+        for row in pool.map(one_run, jobs):
+            rows.append(row)
+            if args.rows:
+                with open(args.rows, "a") as fh:
+                    fh.write(json.dumps(row) + "\n")
+    wanted = {(c, s) for c in ["none", *classes] for s in seeds}
+    rows = [r for r in rows if (r["cls"], r["seed"]) in wanted]
     base = {r["seed"]: r for r in rows if r["cls"] == "none" and r["crash"] is None}
     out = {"scenario": args.scenario, "seeds": [seeds.start, seeds.stop - 1], "jobs": args.jobs,
            "vehicle_params": VEHICLE_PARAMS,
