@@ -139,7 +139,8 @@ def main(argv=None) -> int:
         print(f"bench_faults: unknown class {unknown[0]} (known: {', '.join(FAULT_CLASSES)})", file=sys.stderr)
         return 2
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    jobs = [(args.scenario, c, s, args.out) for c in ["none", *classes] for s in seeds]
+    # Seed by seed across the classes: an interrupted matrix has every class on the same seeds.
+    jobs = [(args.scenario, c, s, args.out) for s in seeds for c in ["none", *classes]]
     t0 = time.perf_counter()
     rows = []
     if args.rows and Path(args.rows).is_file():
