@@ -194,3 +194,37 @@ def test_a_link_lost_past_fs_long_timeout_sends_the_aircraft_home_by_itself(smal
     assert [x["outcome"] for x in f["onboard"]["failsafes"]] == ["ended"]
     assert s["terminated"] == "vehicle_failsafe" and s["home_reached"] and s["energy"]["reserve_kept"]
     assert f["frames"]["lost"] == 0
+
+
+def test_a_failing_real_transport_reads_as_silence_until_reopened():
+    from cosim.app.search import ReopenableTransport
+    from cosim.errors import UserError
+
+    class Broken:
+        closed = False
+
+        def read(self):
+            raise UserError("MAVLink link tcp:127.0.0.1:5760: cannot receive (connection reset)")
+
+        def write(self, data):
+            raise UserError("cannot send")
+
+        def close(self):
+            self.closed = True
+
+        def clock(self):
+            return 0.0
+
+    class Fine(Broken):
+        def read(self):
+            return b"\xfd"
+
+        def write(self, data):
+            pass
+
+    opened = []
+    old = Broken()
+    t = ReopenableTransport("tcp:127.0.0.1:5760", old, opener=lambda url: opened.append(url) or Fine())
+    assert t.read() == b"" and t.write(b"x") is None and t.failures == 2
+    t.reopen()
+    assert old.closed and opened == ["tcp:127.0.0.1:5760"] and t.read() == b"\xfd" and t.reopened == 1

@@ -141,6 +141,46 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
     return report
 
 
+class ReopenableTransport:
+    """A real link that outlives a failing socket (a TCP peer that dropped us, a network gone):
+    while broken it reads nothing and drops what is written, so the mission sees a silent link
+    and waits (onboard/link_watch.py), and `reopen()` - the mission's reconnect, with backoff -
+    opens the URL again. `failures` counts the transport errors met."""
+
+    def __init__(self, url: str, transport, opener=open_url):
+        self.url = url
+        self.description = url
+        self._t = transport
+        self._open = opener
+        self.failures = 0
+        self.reopened = 0
+
+    def read(self) -> bytes:
+        try:
+            return self._t.read()
+        except UserError:
+            self.failures += 1
+            return b""
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._t.write(data)
+        except UserError:
+            self.failures += 1
+
+    def reopen(self) -> None:
+        new = self._open(self.url)  # a UserError when it cannot be opened: the watch tries again later
+        self._t.close()
+        self._t = new
+        self.reopened += 1
+
+    def close(self) -> None:
+        self._t.close()
+
+    def clock(self) -> float:
+        return self._t.clock()
+
+
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
                signing_key: bytes | None = None, resume: bool = False) -> dict:
@@ -157,7 +197,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     say(f"connecting to {connect}")
-    transport = open_url(connect, connect_timeout_s=connect_timeout_s, report=say)
+    transport = ReopenableTransport(connect, open_url(connect, connect_timeout_s=connect_timeout_s, report=say))
     link = Link(transport)
     if signing_key is not None:
         link.require_signing(signing_key)
@@ -170,7 +210,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         frames = make_frame_source(sniffer, scenario, link)
         onboard_seed = seed_streams(scenario.seed)["onboard"]
         rng = np.random.default_rng(onboard_seed.spawn(1)[0] if resume else onboard_seed)
-        mission = Mission(link, frames, search_config(scenario), logs, rng, report=say)
+        mission = Mission(link, frames, search_config(scenario), logs, rng, report=say,
+                          reconnect=transport.reopen)
         if resume:
             state = mission.resume_from(out_dir)
             say(f"resuming the mission of {out_dir}: phase {state.get('phase')}, "
