@@ -81,8 +81,9 @@ def one_run(job: tuple) -> dict:
     onboard = f.get("onboard", {})
     return {"cls": cls, "seed": seed, "crash": None, "home": s["home_reached"], "in_failsafe": in_failsafe,
             "reserve_kept": s["energy"]["reserve_kept"], "error_m": dev["error_m"], "terminated": s["terminated"],
-            "frames_lost": f.get("frames", {}).get("lost", 0), "frames_delivered": f.get("frames", {}).get(
-                "sniffer_delivered", s["frames"]["heard"]),
+            # A fault-free run's summary has no packets.csv count: frames heard less frames kept.
+            "frames_lost": f["frames"]["lost"] if f else s["frames"]["heard"] - s["frames"]["kept"],
+            "frames_delivered": f["frames"]["sniffer_delivered"] if f else s["frames"]["heard"],
             "outages": len(onboard.get("link_outages", [])), "flagged": sum(onboard.get("frames_flagged", {}).values()),
             "invalid": sum(onboard.get("frames_invalid", {}).values()), "failsafes": len(onboard.get("failsafes", [])),
             "restarts": onboard.get("restarts", 0), "sim_time_s": s["sim_time_s"],
@@ -122,6 +123,23 @@ def summarise(rows: list[dict], base: dict[int, dict]) -> dict:
     }
 
 
+def markdown(out: dict) -> str:
+    """The matrix as the table of docs/benchmarks.md."""
+    head = ("| class | runs | home or in failsafe | reserve kept | crashes | frames lost / delivered | error median (mean) m "
+            "| fault-free same seeds | endings | what the onboard side did |\n|---|---|---|---|---|---|---|---|---|---|\n")
+    lines = []
+    for name, c in [("none (fault-free)", out["fault_free"]), *out["classes"].items()]:
+        did = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in (
+            ("link_outages_waited", c["link_outages_waited"]), ("frames_flagged", c["frames_flagged"]),
+            ("frames_invalid_refused", c["frames_invalid_refused"]), ("failsafes_seen", c["failsafes_seen"]),
+            ("restarts_resumed", c["restarts_resumed"])) if v)
+        ends = ", ".join(f"{k} {v}" for k, v in c["terminated"].items())
+        lines.append(f"| {name} | {c['runs']} | {c['home_or_failsafe']} | {c['reserve_kept']} | {c['crashes']} | "
+                     f"{c['frames_lost']} / {c['frames_delivered']} | {c['error_median_m']} ({c['error_mean_m']}) | "
+                     f"{c['fault_free_error_median_m']} ({c['fault_free_error_mean_m']}) | {ends} | {did or '-'} |")
+    return head + "\n".join(lines) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="scenarios/paper-single.yaml")
@@ -130,6 +148,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--classes", default=",".join(FAULT_CLASSES))
     ap.add_argument("--out", default="/tmp/bench_faults")
+    ap.add_argument("--markdown", help="also write the matrix as a markdown table to this file")
     ap.add_argument("--rows", help="JSON-lines file of the runs, one per line as each ends; the runs already "
                                    "in it are not flown again (a long matrix survives an interruption)")
     args = ap.parse_args(argv)
@@ -144,7 +163,12 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rows = []
     if args.rows and Path(args.rows).is_file():
-        rows = [json.loads(line) for line in Path(args.rows).read_text().splitlines() if line.strip()]
+        first = {}
+        for line in Path(args.rows).read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                first.setdefault((r["cls"], r["seed"]), r)
+        rows = list(first.values())
         done = {(r["cls"], r["seed"]) for r in rows}
         jobs = [j for j in jobs if (j[1], j[2]) not in done]
     with ProcessPoolExecutor(max_workers=args.jobs, initializer=_init_worker) as pool:
@@ -163,6 +187,8 @@ def main(argv=None) -> int:
            "classes": {c: {"fault": FAULT_CLASSES[c], **summarise([r for r in rows if r["cls"] == c], base)}
                        for c in classes}}
     print(json.dumps(out, indent=1))
+    if args.markdown:
+        Path(args.markdown).write_text(markdown(out))
     return 0
 
 
