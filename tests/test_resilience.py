@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from cosim.cosim import WorldFrames, mission_config, run_mission
 from cosim.frames import Frame
 from cosim.onboard.link_watch import RECONNECT_MAX_S, LinkWatch
-from cosim.onboard.mavlink.link import Link
+from cosim.onboard.mavlink.link import HOLD_WHEN_SILENT_S, Link
 from cosim.onboard.mavlink.transport import memory_pipe
 from cosim.onboard.mission import FAILSAFE_WAIT_S, Mission
 from cosim.onboard.position_trust import GPS_DOUBT_S, PositionTrust, frame_problem
@@ -73,6 +73,7 @@ def test_a_command_in_flight_when_the_link_drops_is_held_then_sent_once_more():
     clock = [0.0]
     onboard_end, vehicle_end = memory_pipe(clock=lambda: clock[0])
     link = Link(onboard_end)
+    link.hold_when_silent_s = HOLD_WHEN_SILENT_S   # as the mission sets it
     plane = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     heard = mavlink2.MAVLink(None)
     commands = []

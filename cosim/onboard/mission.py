@@ -84,6 +84,7 @@ import numpy as np
 from cosim.geo import GeoOrigin, great_circle_m
 from cosim.onboard import checkpoint
 from cosim.onboard.link_watch import LinkWatch
+from cosim.onboard.mavlink.link import HOLD_WHEN_SILENT_S
 from cosim.onboard.mavlink import telemetry as tm
 from cosim.onboard.position_trust import PositionTrust, frame_problem
 from cosim.onboard.battery_watch import BatteryWatch
@@ -262,6 +263,8 @@ class Mission:
         self.airspeed_command: str | None = None  # None: not sent; 'accepted' or the vehicle's refusal
         self._speed_pending: list = []
         self.watch = LinkWatch(self.report, reconnect)
+        if hasattr(link, "hold_when_silent_s"):  # a command in flight outlives a lost link (link.py)
+            link.hold_when_silent_s = HOLD_WHEN_SILENT_S
         self.trust = PositionTrust()
         self.frames_flagged: dict[str, int] = {}  # frames kept in packets.csv without a position, by reason
         self.frames_invalid: dict[str, int] = {}  # frames no radio can have heard, by reason

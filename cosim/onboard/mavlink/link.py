@@ -33,8 +33,9 @@ its `autopilot` field picks the command flavour:
 Every command is a `PendingCommand`: sent at once, re-sent every
 `retry_interval_s` (on the link's clock) until its COMMAND_ACK, and after
 `max_tries` sends without an answer it ends with `.error` = "timed out".
-While a vehicle once heard is silent for more than HOLD_WHEN_SILENT_S (the
-link is down) nothing is re-sent or given up: it goes again when the link is back.
+With `link.hold_when_silent_s` set (the mission sets HOLD_WHEN_SILENT_S), while a
+vehicle once heard is silent that long (the link is down) nothing is re-sent or
+given up: it goes again when the link is back.
 Missions (`PendingMission`) and parameters (`PendingParam`) follow the same rule.
 These objects, and the mission-upload protocol, are in `pending.py`.
 
@@ -137,7 +138,7 @@ RETRY_INTERVAL_S = 1.0
 MAX_TRIES = 5
 # A vehicle heard before and silent this long (link clock): the link is down, and a command in flight
 # waits for it to come back (then it is sent again) instead of timing out - it is neither lost nor
-# given up while nobody can answer.
+# given up while nobody can answer. Off by default (`hold_when_silent_s`); the mission turns it on.
 HOLD_WHEN_SILENT_S = 2.5
 
 # ArduPlane names -> PX4 (main, sub) for the modes a mission uses.
@@ -228,6 +229,8 @@ class Link:
         self.armed: bool | None = None
         self._mode_name: str | None = None
         self.last_heartbeat_s: float | None = None   # link clock, last vehicle HEARTBEAT
+        # Hold what awaits an answer while the vehicle is silent this long (None: never; see HOLD_WHEN_SILENT_S).
+        self.hold_when_silent_s: float | None = None
         self.home: tuple[float, float, float] | None = None  # lat deg, lon deg, alt m AMSL
         self._early_homes: dict[int, tuple[float, float, float]] = {}  # sysid -> HOME_POSITION before identification
         self.last_position: tm.Position | None = None
@@ -549,7 +552,8 @@ class Link:
             self.fence.service(now_s)
         if self._upload.mission is None and not any(self._commands.values()) and not any(self._params.values()):
             return  # the common tick: nothing awaits an answer
-        if self.last_heartbeat_s is not None and now_s - self.last_heartbeat_s > HOLD_WHEN_SILENT_S:
+        hold = self.hold_when_silent_s
+        if hold is not None and self.last_heartbeat_s is not None and now_s - self.last_heartbeat_s > hold:
             return  # the link is down: what awaits an answer is held, neither re-sent nor given up, until it is back
         for queue in self._commands.values():
             for pending in list(queue):
