@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cosim import error_vs_time, mission_config
+from cosim.cosim import error_vs_time, ground_observers, mission_config
+from cosim.exports import write_exports, write_site
+from cosim.onboard.locate.bayes_planner import BayesPlanner
 from cosim.errors import UserError
 from cosim.onboard.radio.frame_sources import LiveFrames, ReplayFrames
 from cosim.frames import Frame
@@ -183,19 +185,23 @@ class ReopenableTransport:
 
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
-               signing_key: bytes | None = None, resume: bool = False) -> dict:
+               signing_key: bytes | None = None, gcs_report: str = "text", heatmaps: bool = False,
+               resume: bool = False) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
     then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
     progress and failures as they happen (default: printed to stderr). signing_key: sign the
     link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
+    gcs_report: the estimates to the ground station (cosim.onboard.ground_report; "off", "text",
+    "marker"). heatmaps: heatmaps.jsonl for the live page.
     resume: pick up the mission a killed `cosim search` left in `out_dir` (its frames, positions,
     estimates and phase: onboard/checkpoint.py), its logs carried on rather than started afresh.
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    write_site(out_dir, scenario.area.origin, (scenario.area.width_m, scenario.area.height_m), scenario.planner.method)
     say(f"connecting to {connect}")
     transport = ReopenableTransport(connect, open_url(connect, connect_timeout_s=connect_timeout_s, report=say))
     link = Link(transport)
@@ -203,14 +209,18 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.require_signing(signing_key)
     tlog = TlogWriter(out_dir / "flight.tlog", append=resume)
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir, append=resume)
+    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes", append=resume)
     wall0 = time.monotonic()
+    config = search_config(scenario)
+    observers = ground_observers(link, config, out_dir, gcs_report, heatmaps)
+
+    wall_stopped = False
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
         onboard_seed = seed_streams(scenario.seed)["onboard"]
         rng = np.random.default_rng(onboard_seed.spawn(1)[0] if resume else onboard_seed)
-        mission = Mission(link, frames, search_config(scenario), logs, rng, report=say,
+        mission = Mission(link, frames, config, logs, rng, report=say, observers=observers,
                           reconnect=transport.reopen)
         if resume:
             state = mission.resume_from(out_dir)
@@ -221,12 +231,15 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
                 mission.failures.append(f"stopped after --max-wall {max_wall_s:g} s (phase {mission.phase})")
                 say(mission.failures[-1])
+                wall_stopped = True
                 break
             time.sleep(POLL_PERIOD_S)
     finally:
         logs.close()
         tlog.close()
         transport.close()
+        for o in observers:
+            getattr(o, "close", lambda: None)()
     truth = None
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
@@ -235,7 +248,10 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
-        "terminated": mission.terminated or "stopped",  # stopped: --max-wall ended it first
+        # max_wall: the wall clock (--max-wall) ended the run before the mission finished, whatever
+        # ended the search itself (search_ended: converged, budget, ... or None if it was still on).
+        "terminated": "max_wall" if wall_stopped else mission.terminated,
+        "search_ended": mission.terminated,
         "devices": devices,
         **mission_status(mission),
         "mavlink": {"sent": link.sent, "received": link.received},
@@ -246,5 +262,10 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         summary["signing"] = {"refused": link.refused, "other_sources": link.other_sources}
     if truth is not None:
         summary["error_vs_time"] = evt  # [mission time s, error m] of the first device
+    if isinstance(mission.planner, BayesPlanner):
+        for d in summary["devices"]:
+            est = mission.planner.estimates.get(d["mac"])
+            d["region90_m2"] = None if est is None or est.region_m2 is None else round(est.region_m2, 1)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_exports(out_dir)
     return summary

@@ -199,8 +199,10 @@ class Mission:
 
     def __init__(self, link, frames: FrameSource, config: MissionConfig, logs: MissionLogs | None,
                  rng: np.random.Generator, report: Callable[[str], None] | None = None,
-                 link_timeout_s: float = LINK_TIMEOUT_S, reconnect: Callable[[], None] | None = None):
+                 link_timeout_s: float = LINK_TIMEOUT_S, observers: tuple = (),
+                 reconnect: Callable[[], None] | None = None):
         self.link = link
+        self.observers = observers  # on_tick(mission) after each tick: ground_report.py, live_maps.py
         self.link_timeout_s = link_timeout_s  # no HEARTBEAT this long (link clock): link_lost
         self.report = report if report is not None else _quiet
         self.frames = frames
@@ -328,6 +330,8 @@ class Mission:
             self._check_speed()
         if not self.finished and self.phase != "connect":
             self._progress()
+        for observer in self.observers:
+            observer.on_tick(self)
 
     # ------------------------------------------------------------- telemetry
     def _on_event(self, ev) -> None:
