@@ -143,9 +143,50 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
     return report
 
 
+class ReopenableTransport:
+    """A real link that outlives a failing socket (a TCP peer that dropped us, a network gone):
+    while broken it reads nothing and drops what is written, so the mission sees a silent link
+    and waits (onboard/link_watch.py), and `reopen()` - the mission's reconnect, with backoff -
+    opens the URL again. `failures` counts the transport errors met."""
+
+    def __init__(self, url: str, transport, opener=open_url):
+        self.url = url
+        self.description = url
+        self._t = transport
+        self._open = opener
+        self.failures = 0
+        self.reopened = 0
+
+    def read(self) -> bytes:
+        try:
+            return self._t.read()
+        except UserError:
+            self.failures += 1
+            return b""
+
+    def write(self, data: bytes) -> None:
+        try:
+            self._t.write(data)
+        except UserError:
+            self.failures += 1
+
+    def reopen(self) -> None:
+        new = self._open(self.url)  # a UserError when it cannot be opened: the watch tries again later
+        self._t.close()
+        self._t = new
+        self.reopened += 1
+
+    def close(self) -> None:
+        self._t.close()
+
+    def clock(self) -> float:
+        return self._t.clock()
+
+
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
-               signing_key: bytes | None = None, gcs_report: str = "text", heatmaps: bool = False) -> dict:
+               signing_key: bytes | None = None, gcs_report: str = "text", heatmaps: bool = False,
+               resume: bool = False) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
@@ -154,19 +195,21 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
     gcs_report: the estimates to the ground station (cosim.onboard.ground_report; "off", "text",
     "marker"). heatmaps: heatmaps.jsonl for the live page.
+    resume: pick up the mission a killed `cosim search` left in `out_dir` (its frames, positions,
+    estimates and phase: onboard/checkpoint.py), its logs carried on rather than started afresh.
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_site(out_dir, scenario.area.origin, (scenario.area.width_m, scenario.area.height_m), scenario.planner.method)
     say(f"connecting to {connect}")
-    transport = open_url(connect, connect_timeout_s=connect_timeout_s, report=say)
+    transport = ReopenableTransport(connect, open_url(connect, connect_timeout_s=connect_timeout_s, report=say))
     link = Link(transport)
     if signing_key is not None:
         link.require_signing(signing_key)
-    tlog = TlogWriter(out_dir / "flight.tlog")
+    tlog = TlogWriter(out_dir / "flight.tlog", append=resume)
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes")
+    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes", append=resume)
     wall0 = time.monotonic()
     config = search_config(scenario)
     observers = ground_observers(link, config, out_dir, gcs_report, heatmaps)
@@ -175,8 +218,14 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     try:
         link.wait_vehicle(connect_timeout_s)
         frames = make_frame_source(sniffer, scenario, link)
-        mission = Mission(link, frames, config, logs, np.random.default_rng(seed_streams(scenario.seed)["onboard"]),
-                          report=say, observers=observers)
+        onboard_seed = seed_streams(scenario.seed)["onboard"]
+        rng = np.random.default_rng(onboard_seed.spawn(1)[0] if resume else onboard_seed)
+        mission = Mission(link, frames, config, logs, rng, report=say, observers=observers,
+                          reconnect=transport.reopen)
+        if resume:
+            state = mission.resume_from(out_dir)
+            say(f"resuming the mission of {out_dir}: phase {state.get('phase')}, "
+                f"{sum(mission.frames_kept.values())} frames placed, {mission.decisions} decisions")
         while not mission.finished:
             mission.tick()
             if max_wall_s is not None and time.monotonic() - wall0 > max_wall_s:
