@@ -77,3 +77,26 @@ def test_airspeed_demand_is_clamped_to_the_floor():
     tecs = Tecs(TecsGains())
     hist = fly(tecs, 100.0, 5.0, 90.0)   # asked for 5 m/s, floor is 12
     assert min(v for _, v, _ in hist[-1800:]) > 11.7
+
+
+def test_throttle_integrator_wound_to_the_idle_stop_recovers_at_a_small_height_deficit():
+    # Anti-windup holds the integrator only while the error pushes further into the stop: at
+    # idle, any positive energy error (here 5 cm of height, 0.49 J/kg) must wind it back up at
+    # integ_gain * k_thr per J/kg s, however small.
+    g = TecsGains()
+    tecs = Tecs(g)
+    dt, up, v = 1 / 60, 100.0, 15.8
+    def step():
+        tecs.update(dt, up, 0.0, v, G * math.sin(ALPHA_TRIM), ALPHA_TRIM, 0.0, up + 0.05, v, 12.0, 25.0)
+    step()
+    span = g.thr_max - g.thr_min
+    tecs._integ_thr = -span  # wound down to its limit, as after a long descent at idle
+    ste_err = G * 0.05
+    k_thr = span / (g.time_const_s * (g.climb_max_mps + g.sink_min_mps) * G)
+    rate = ste_err * g.integ_gain * k_thr  # fraction per second
+    step()
+    assert tecs._integ_thr == pytest.approx(-span + rate * dt, rel=0, abs=1e-6 * rate * dt)
+    n = 600
+    for _ in range(n):
+        step()
+    assert tecs._integ_thr == pytest.approx(-span + rate * dt * (n + 1), rel=1e-3)
