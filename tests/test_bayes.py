@@ -161,6 +161,62 @@ def test_evaluated_silence_agrees_with_the_exact_silence_on_every_cell():
     assert exact.contains(approx.estimate_en) and approx.contains(exact.estimate_en)
 
 
+def _silence_by_monte_carlo(post: DevicePosterior, blocks, cell: int, rng: np.random.Generator,
+                            n: int = 200_000) -> float:
+    """P(every block's scans all missed | x = the cell's centre), drawn: beta from its posterior
+    given the frames, then each block's shadowing from its kriging given beta and the frames
+    within three decorrelation distances (solved here, not with the code's stacked system),
+    the blocks independent given beta (as the code takes them), Poisson scans thinned by
+    the detection probit."""
+    model, x = post.model, post.xy[cell]
+    _, beta, sigma = post.path_loss_fit()
+    cov = np.array([[sigma[0, cell], sigma[1, cell]], [sigma[1, cell], sigma[2, cell]]])
+    b = rng.multivariate_normal(beta[:, cell], cov, n)
+    r, y = post.positions_en, post.rssi_dbm
+    g = model.log_distance(r[:, 0] - x[0], r[:, 1] - x[1], UP_M - model.phone_height_m)
+    c_frames = model.shadow_cov(_pairwise(r)) + model.nugget_var * np.eye(len(y))
+    resid = y[None, :] - (b[:, :1] - b[:, 1:] * g[None, :])  # shadowing + white at each frame
+    log_miss = np.zeros(n)
+    for (e, nn), up, m in zip(*blocks):
+        gk = float(model.log_distance(e - x[0], nn - x[1], up - model.phone_height_m))
+        h = np.hypot(r[:, 0] - e, r[:, 1] - nn)
+        near = h <= 3.0 * model.decorrelation_m
+        mu, var = 0.0, model.shadowing_sigma_db**2
+        if near.any():
+            k = model.shadow_cov(h[near])
+            w = np.linalg.solve(c_frames[np.ix_(near, near)], k)
+            mu, var = resid[:, near] @ w, var - k @ w
+        power = b[:, 0] - b[:, 1] * gk + mu + math.sqrt(var) * rng.standard_normal(n)
+        log_miss -= m * ndtr((power - model.detect_centre_dbm) / model.miss_sd_db)
+    return float(np.exp(log_miss).mean())
+
+
+@pytest.mark.parametrize("frames, blocks, tol", [
+    # the beta prior alone (sd 8 dB in P0): the degree-3 cubature is coarsest here
+    (False, ((600.0, 500.0),), 0.02),
+    (True, ((600.0, 500.0),), 0.01),
+    # kriged from the frames heard (the first two) and not (the rest)
+    (True, ((600.0, 500.0), (400.0, 620.0), (200.0, 200.0), (900.0, 900.0)), 0.002),
+])
+def test_silence_integral_matches_monte_carlo_of_the_shadowing_and_path_loss(frames, blocks, tol):
+    """log_silence (_node_sums: beta by cubature, the shadowing analytically, the Poisson
+    thinning by its probit fit) against drawing what it integrates, at cells near, beside
+    and far from the silent blocks."""
+    model = RadioModel()
+    grid = Grid.covering(AREA, 100.0)
+    post = _middle_posterior(model, grid) if frames else DevicePosterior(AREA, model, grid)
+    c = np.array(blocks)
+    m = np.array([3.0, 1.0, 20.0, 8.0])[: len(c)]
+    sil = (c, np.full(len(c), UP_M), m)
+    cells = np.array([int(np.argmin(np.hypot(*(post.xy - p).T)))
+                      for p in ((500, 800), (300, 300), (850, 500), (620, 500), (100, 900))])
+    _, beta, sigma = post.path_loss_fit()
+    got = np.exp(post.log_silence(sil, cells, beta, sigma))
+    rng = np.random.default_rng(5)
+    mc = np.array([_silence_by_monte_carlo(post, sil, int(cell), rng) for cell in cells])
+    assert mc.max() > 0.004 and mc.max() - mc.min() > 0.003  # not all certain, not all alike
+    np.testing.assert_allclose(got, mc, rtol=0, atol=tol)
+
 # --------------------------------------------------------------------------- 3. the miss probability
 @pytest.mark.parametrize("offset_db, var_db2, m", [
     (-15.0, 25.0, 0.3),
