@@ -217,6 +217,34 @@ def test_silence_integral_matches_monte_carlo_of_the_shadowing_and_path_loss(fra
     assert mc.max() > 0.004 and mc.max() - mc.min() > 0.003  # not all certain, not all alike
     np.testing.assert_allclose(got, mc, rtol=0, atol=tol)
 
+def test_silence_lattice_interpolation_is_exact_at_its_nodes_and_bilinear_between():
+    """The tail's silence comes from a lattice TAIL_STEP cells apart (uneven at its last row and
+    column), bilinear between: at every lattice node it is the node's own sums, and in every
+    lattice cell the bilinear blend of that cell's four corners (none extrapolated)."""
+    model = RadioModel()
+    grid = Grid.covering(AREA, 100.0)
+    post = _middle_posterior(model, grid)
+    c = np.array([(x, y) for x in np.arange(25.0, 450.0, 50.0) for y in np.arange(25.0, 1000.0, 50.0)])
+    blocks = (c, np.full(len(c), UP_M), np.full(len(c), 20.0))
+    kriged = post._kriging(c)
+    _, beta, sigma = post.path_loss_fit()
+    r0, r1, c0, c1, step = 7, 29, 4, 24, 6  # nodes 7, 13, 19, 25, 29 and 4, 10, 16, 22, 24
+    rows, cols = (a.ravel() for a in np.meshgrid(np.arange(r0, r1 + 1), np.arange(c0, c1 + 1), indexing="ij"))
+    got = post._node_sums_on(blocks, kriged, rows, cols, (r0, r1, c0, c1), step, beta, sigma)
+    rr, cc = np.array([7, 13, 19, 25, 29]), np.array([4, 10, 16, 22, 24])
+    cells = rows * grid.nx + cols
+    exact = post._node_sums(blocks, kriged, cells, beta[:, cells], sigma[:, cells])
+    at = {(r, q): exact[:, i] for i, (r, q) in enumerate(zip(rows, cols))}
+    assert np.ptp(exact) > 1.0  # the silence varies over the box: an extrapolation would show
+    for i, (r, q) in enumerate(zip(rows, cols)):
+        a, b = np.searchsorted(rr, r, side="right") - 1, np.searchsorted(cc, q, side="right") - 1
+        a, b = min(a, len(rr) - 2), min(b, len(cc) - 2)
+        fr = (r - rr[a]) / (rr[a + 1] - rr[a])
+        fc = (q - cc[b]) / (cc[b + 1] - cc[b])
+        want = ((1 - fr) * (1 - fc) * at[rr[a], cc[b]] + (1 - fr) * fc * at[rr[a], cc[b + 1]]
+                + fr * (1 - fc) * at[rr[a + 1], cc[b]] + fr * fc * at[rr[a + 1], cc[b + 1]])
+        np.testing.assert_allclose(got[:, i], want, rtol=0, atol=1e-9, err_msg=f"row {r} column {q}")
+
 # --------------------------------------------------------------------------- 3. the miss probability
 @pytest.mark.parametrize("offset_db, var_db2, m", [
     (-15.0, 25.0, 0.3),
