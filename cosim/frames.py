@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from cosim.probe_ies import ProbeIEs, is_randomised
 
 
 @dataclass(frozen=True, slots=True)
@@ -19,3 +21,9 @@ class Frame:
     rssi_dbm: int
     seq: int
     channel: int
+    ies: ProbeIEs | None = field(default=None, compare=False)
+
+    @property
+    def randomised(self) -> bool:
+        """The source address is locally administered (a random address, not the maker's)."""
+        return is_randomised(self.mac)

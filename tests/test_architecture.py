@@ -12,7 +12,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "cosim"
 
-SHARED = ("cosim.errors", "cosim.geo", "cosim.frames", "cosim.checks", "cosim.yamlpath", "cosim.signing")
+SHARED = ("cosim.errors", "cosim.geo", "cosim.frames", "cosim.probe_ies", "cosim.checks", "cosim.yamlpath", "cosim.signing")
 
 # (importer prefix, forbidden prefixes, why). A prefix matches the module and its children.
 RULES = (

@@ -78,7 +78,7 @@ def test_ios_intervals_peak_at_30_and_45_s():
 
 
 def test_mac_randomisation_per_scan_with_continuing_sequence_numbers():
-    tx = make(probe_model="android", mac_randomisation=True).transmissions(0.0, 3000.0)
+    tx = make(probe_model="android", mac_randomisation=True, phone=None).transmissions(0.0, 3000.0)
     starts = _scans(tx.t_s)
     for s, e in zip(starts, np.concatenate((starts[1:], [tx.t_s.size]))):
         assert len(set(tx.mac[s:e])) == 1  # one address per scan
@@ -129,3 +129,63 @@ def test_bad_specs_are_user_errors(kw, msg):
     args = {"mac": "02:00:00:00:00:01", **kw}
     with pytest.raises(UserError, match=msg):
         EmitterSpec(**args)
+
+
+# ------------------------------------------------------------------ phone models (issue 14)
+def _address_changes(tx):
+    return np.flatnonzero(tx.mac[1:] != tx.mac[:-1]) + 1
+
+
+@pytest.mark.parametrize("phone, jump_small", [("iphone-11", False), ("galaxy-s21", False), ("iphone-7", True)])
+def test_the_counter_restarts_or_goes_on_at_an_address_change_as_the_model_does(phone, jump_small):
+    os_model = "ios" if phone.startswith("iphone") else "android"
+    tx = make(probe_model=os_model, mac_randomisation=True, phone=phone).transmissions(0.0, 20000.0)
+    at = _address_changes(tx)
+    assert len(at) > 100
+    jumps = (tx.seq[at] - tx.seq[at - 1]) % 4096
+    if jump_small:
+        assert np.all(jumps <= 40)  # iOS 15: the counter links the addresses
+    else:
+        assert np.mean(jumps > 64) > 0.9 and abs(np.median(jumps) - 2048) < 400  # iOS 16 / Android 13: random restart
+    inside = np.setdiff1d(np.arange(1, tx.seq.size), at)
+    assert np.all((tx.seq[inside] - tx.seq[inside - 1]) % 4096 <= 40)  # within an address it counts on
+
+
+def test_an_older_android_keeps_an_address_for_minutes():
+    tx = make(probe_model="android", mac_randomisation=True, phone="galaxy-s9").transmissions(0.0, 20000.0)
+    at = np.concatenate(([0], _address_changes(tx), [tx.t_s.size]))
+    lifetimes = tx.t_s[at[1:] - 1] - tx.t_s[at[:-1]]
+    assert 100 < np.median(lifetimes) < 600 and np.all(lifetimes < 700)
+    assert len(set(tx.mac)) == len(at) - 1  # an address never comes back
+
+
+def test_randomisation_does_not_move_the_schedule_and_draws_the_phone_from_the_seed():
+    on = make(probe_model="ios", mac_randomisation=True).transmissions(0.0, 5000.0)
+    off = make(probe_model="ios").transmissions(0.0, 5000.0)
+    assert np.array_equal(on.t_s, off.t_s)  # paired: on and off differ in addresses only
+    assert set(off.mac) == {"02:00:00:00:00:01"} and len(set(on.mac)) > 50
+    phones = {make(seed=s, probe_model="ios").phone.model.name for s in range(30)}
+    assert phones == {"iphone-11", "iphone-7"}
+    assert make(seed=5, probe_model="android").phone == make(seed=5, probe_model="android").phone
+    assert make(probe_model="paper").phone is None  # the paper's abstract phone has no elements
+
+
+def test_directed_probes_carry_the_saved_networks_after_the_wildcard_one():
+    found = None
+    for seed in range(40):
+        e = make(seed=seed, probe_model="android", phone="find-x3", mac_randomisation=True)
+        if e.phone.directed:
+            found = e
+            break
+    assert found is not None
+    tx = found.transmissions(0.0, 3000.0)
+    ies = [found.phone.ies[k] for k in tx.ies_idx]
+    starts = np.flatnonzero(np.diff(tx.t_s, prepend=-1.0) > 1.0)
+    assert all(not ies[i].ssids for i in starts)  # each scan opens with the wildcard probe
+    saved = {s for x in ies for s in x.ssids}
+    assert 1 <= len(saved) <= 3 and {x.fingerprint for x in ies} == {found.phone.ies[0].fingerprint}
+
+
+def test_an_unknown_phone_is_refused():
+    with pytest.raises(UserError, match="phone must be one of"):
+        make(probe_model="ios", phone="nokia-3310")

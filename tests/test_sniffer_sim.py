@@ -82,7 +82,7 @@ def test_written_capture_reads_back_identically(tmp_path, writer, fcs, kw):
 
 
 def test_probe_request_bytes_are_well_formed():
-    f = make_sniffer().frames(0.0, 300.0, TRACK)[0]
+    f = next(f for f in make_sniffer().frames(0.0, 300.0, TRACK) if f.ies is None or not f.ies.ssids)  # a wildcard one
     pkt = frame_packet(f, fcs=True)
     version, _pad, rt_len, present = struct.unpack_from("<BBHI", pkt, 0)
     assert version == 0 and rt_len == 24 and present == 0x82F

@@ -175,6 +175,8 @@ def search_arguments(p) -> None:
                    help="seconds to keep trying to open the link (a TCP port nobody listens on yet: start the "
                         "SITL) and then to wait for the vehicle's HEARTBEAT (default 60)")
     p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    p.add_argument("--no-fcs-check", action="store_true",
+                   help="a pcap: or iface: sniffer keeps frames whose FCS fails (captures with rewritten addresses)")
     _signing_arg(p, "sign every command, ignore telemetry not signed with the key")
 
 
@@ -190,7 +192,7 @@ def search_main(args) -> int:
     scenario = load_scenario(path, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"search-{scenario.name}"
     summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
-                         signing_key=_signing_key(args))
+                         signing_key=_signing_key(args), verify_fcs=not args.no_fcs_check)
     if summary["terminated"] == "home_far":  # the vehicle and the scenario are not at one place: the user's to fix
         raise UserError(f"{summary['failures'][-1]} ({out / 'summary.json'} written)")
     print(json.dumps({k: summary[k] for k in ("terminated", "sim_time_s", "devices")}))

@@ -90,7 +90,7 @@ class TrueTrackFrames:
             self._heard_until_w = w1
             self.track.drop_before(w1 - 5.0)
         off = self.offset_s
-        return [Frame(f.t_s + off, f.mac, f.rssi_dbm, f.seq, f.channel) for f in frames]
+        return [Frame(f.t_s + off, f.mac, f.rssi_dbm, f.seq, f.channel, f.ies) for f in frames]
 
 
 class HilMission:

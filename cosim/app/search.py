@@ -34,7 +34,7 @@ from cosim.frames import Frame
 from cosim.onboard.mavlink.link import Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
-from cosim.onboard.radio.sniffer import open_source
+from cosim.onboard.radio.sniffer import fcs_hint, open_source
 from cosim.onboard.mavlink.tlog import TlogWriter
 from cosim.onboard.mavlink.transport import open_url
 from cosim.scenario import Scenario
@@ -74,14 +74,15 @@ class ReportedPositionFrames:
         return frames
 
 
-def make_frame_source(spec: str, scenario: Scenario, link: Link):
+def make_frame_source(spec: str, scenario: Scenario, link: Link, verify_fcs: bool = True):
+    """verify_fcs=False: --no-fcs-check (a pcap: or iface: source trusts every frame's FCS)."""
     kind, _, rest = spec.partition(":")
     if kind == "sim":
         return ReportedPositionFrames(scenario, link)
     if kind == "pcap":
-        return ReplayFrames(open_source(spec))
+        return ReplayFrames(open_source(spec, verify_fcs=verify_fcs))
     if kind == "iface":
-        return LiveFrames(open_source(spec, clock=lambda: link.vehicle_time_s))
+        return LiveFrames(open_source(spec, clock=lambda: link.vehicle_time_s, verify_fcs=verify_fcs))
     raise UserError(f"--sniffer {spec!r}: expected sim:SCENARIO, pcap:FILE or iface:NAME")
 
 
@@ -143,13 +144,14 @@ def stderr_report(prefix: str) -> Callable[[str], None]:
 
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
-               signing_key: bytes | None = None) -> dict:
+               signing_key: bytes | None = None, verify_fcs: bool = True) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
     then how long to wait for the vehicle's first HEARTBEAT. report: hears the mission's
     progress and failures as they happen (default: printed to stderr). signing_key: sign the
     link (cosim.signing), wall-clock timestamps; the summary then counts what was refused.
+    verify_fcs=False: a pcap: / iface: sniffer keeps frames whose FCS fails (--no-fcs-check).
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
@@ -165,7 +167,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     wall0 = time.monotonic()
     try:
         link.wait_vehicle(connect_timeout_s)
-        frames = make_frame_source(sniffer, scenario, link)
+        frames = make_frame_source(sniffer, scenario, link, verify_fcs)
         mission = Mission(link, frames, search_config(scenario), logs,
                           np.random.default_rng(seed_streams(scenario.seed)["onboard"]), report=say)
         while not mission.finished:
@@ -179,6 +181,10 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         logs.close()
         tlog.close()
         transport.close()
+    stats = getattr(getattr(frames, "source", None), "stats", None)
+    hint = None if stats is None else fcs_hint(stats)
+    if hint is not None:
+        say(f"{sniffer}: {hint}")
     truth = None
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])

@@ -25,6 +25,7 @@ class LiveFrames:
 
 class ReplayFrames:
     def __init__(self, frames: Iterable[Frame], start_at_s: float | None = None):
+        self.source = frames  # the capture (its .stats say what was skipped)
         self._it = iter(frames)
         self._offset: float | None = None
         self._start_at_s = start_at_s
@@ -51,6 +52,6 @@ class ReplayFrames:
             t = f.t_s + self._offset
             if t > t_s:
                 break
-            out.append(Frame(t, f.mac, f.rssi_dbm, f.seq, f.channel))
+            out.append(Frame(t, f.mac, f.rssi_dbm, f.seq, f.channel, f.ies))
             self._next = None
         return out

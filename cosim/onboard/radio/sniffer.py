@@ -12,7 +12,10 @@ rssi_dbm, seq, channel)`:
   imports cosim.sim).
 
 Only probe requests (type 0, subtype 4) become frames; every other packet is
-counted in `stats.skipped` by reason. MAC allow / deny lists filter sources.
+counted in `stats.skipped` by reason. Each frame carries its information
+elements (`Frame.ies`, cosim/probe_ies.py: what identifies the phone behind a
+random address); a probe request whose elements are malformed or truncated is
+skipped as "bad_ie". MAC allow / deny lists filter sources.
 A damaged capture delivers every frame before the damage, then raises
 UserError (iterating), or returns it in `.error` (read_capture).
 """
@@ -32,6 +35,7 @@ from typing import Callable, Iterable, Iterator
 from cosim.errors import UserError
 from cosim.onboard.radio import pcap as pcapfile
 from cosim.frames import Frame
+from cosim.probe_ies import BadIEs, parse_ies
 from cosim.onboard.radio.radiotap import FLAG_BAD_FCS, FLAG_FCS, RadiotapError, fcs_ok, layout_key, mhz_to_channel, walk
 
 MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
@@ -41,6 +45,7 @@ SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _OTHER_TYPE = {0: "other_management", 1: "control", 2: "data", 3: "extension"}
+IE_CACHE_SIZE = 4096  # distinct element lists remembered (a phone repeats its own; directed SSIDs add a few)
 
 
 @dataclass
@@ -51,6 +56,19 @@ class SnifferStats:
     frames: int = 0
     probe_requests: int = 0
     skipped: Counter = field(default_factory=Counter)
+
+
+def fcs_hint(stats: SnifferStats) -> str | None:
+    """One line when most frames failed the FCS check, naming the option that keeps them; else None.
+
+    Public datasets that rewrite addresses for anonymity (e.g. the Baccichet et al.
+    probe-request captures) keep the old checksum: every frame then fails the check
+    and the capture seems to hold no probe request at all."""
+    bad = stats.skipped.get("bad_fcs", 0)
+    if stats.frames == 0 or 2 * bad <= stats.frames:
+        return None
+    return (f"{bad} of {stats.frames} frames failed the FCS check: the capture's addresses may have been "
+            "rewritten (anonymised) without a new checksum; --no-fcs-check keeps them")
 
 
 def normalise_macs(macs: Iterable[str] | None, what: str) -> frozenset[str] | None:
@@ -80,13 +98,14 @@ class _Parser:
         self._layouts: dict = {}
         self._macs: dict = {}
         self._chan: dict = {}
+        self._ies: dict = {}
         self.radiotap_seen = False
 
     def frames(self, recs) -> Iterator[Frame]:
         """recs: iterable of (t_s, linktype, buf, start, end) -> probe-request Frames."""
         stats = self.stats
         skipped = stats.skipped
-        layouts, macs, chans = self._layouts, self._macs, self._chan
+        layouts, macs, chans, ies_cache = self._layouts, self._macs, self._chan, self._ies
         allow, deny, verify = self.allow, self.deny, self.verify_fcs
         u16, u32 = _U16.unpack_from, _U32.unpack_from
         for t_s, lt, buf, s, e in recs:
@@ -141,6 +160,17 @@ class _Parser:
             if allow is not None and mac not in allow:
                 skipped["not_in_allow_list"] += 1
                 continue
+            body = bytes(buf[h + 24 : end])
+            ies = ies_cache.get(body)
+            if ies is None:
+                try:
+                    ies = parse_ies(body, 0, len(body))
+                except BadIEs as exc:
+                    skipped[exc.args[0]] += 1
+                    continue
+                if len(ies_cache) >= IE_CACHE_SIZE:
+                    ies_cache.clear()
+                ies_cache[body] = ies
             rssi = buf[s + lay.signal]
             if lay.channel >= 0:
                 mhz = u16(buf, s + lay.channel)[0]
@@ -152,7 +182,7 @@ class _Parser:
             else:
                 ch = 0
             stats.probe_requests += 1
-            yield Frame(t_s, mac, rssi - 256 if rssi > 127 else rssi, u16(buf, h + 22)[0] >> 4, ch)
+            yield Frame(t_s, mac, rssi - 256 if rssi > 127 else rssi, u16(buf, h + 22)[0] >> 4, ch, ies)
 
 
 class CaptureSource:
@@ -315,15 +345,17 @@ class LiveSource:
         self._sock.close()
 
 
-def open_source(spec: str, allow_macs=None, deny_macs=None, clock: Callable[[], float] | None = None):
-    """'pcap:FILE' -> CaptureSource; 'iface:NAME' -> LiveSource. UserError otherwise."""
+def open_source(spec: str, allow_macs=None, deny_macs=None, clock: Callable[[], float] | None = None,
+                verify_fcs: bool = True):
+    """'pcap:FILE' -> CaptureSource; 'iface:NAME' -> LiveSource. UserError otherwise.
+    verify_fcs=False trusts every frame's FCS (--no-fcs-check), for either kind."""
     kind, sep, rest = spec.partition(":")
     if not sep or not rest:
         raise UserError(f"sniffer source {spec!r}: expected pcap:FILE or iface:NAME")
     if kind == "pcap":
-        return CaptureSource(rest, allow_macs, deny_macs)
+        return CaptureSource(rest, allow_macs, deny_macs, verify_fcs)
     if kind == "iface":
-        return LiveSource(rest, allow_macs, deny_macs, clock=clock)
+        return LiveSource(rest, allow_macs, deny_macs, clock=clock, verify_fcs=verify_fcs)
     if kind == "sim":
         raise UserError(f"sniffer source {spec!r}: sim: sources are made by the co-simulation, not by the onboard sniffer")
     raise UserError(f"sniffer source {spec!r}: unknown kind {kind!r}; expected pcap:FILE or iface:NAME")

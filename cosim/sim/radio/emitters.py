@@ -14,9 +14,14 @@ scan. Two schedule models:
   ms apart; the 802.11 sequence counter also advances for the frames sent on
   the other channels, so it jumps between scans.
 
-MAC randomisation (Android 10+, iOS 14+) gives each scan a fresh locally
-administered unicast address while the sequence counter continues, which is
-what lets the onboard side still link frames.
+MAC randomisation (Android 10+, iOS 14+) gives the device fresh locally
+administered unicast addresses: every scan, or every few minutes, as its phone
+model does (cosim/sim/radio/phones.py); at each change the sequence counter
+either goes on or restarts at a random value, again as the model does. A
+device of the ios / android models (or one naming a `phone`) is one phone
+model, drawn from the seed among its OS's unless named, and each of its frames
+carries that phone's information elements (`Transmissions.ies_idx`: the
+wildcard probe, or a directed one for a saved network).
 
 Every device draws from its own generator (spawned from the scenario seed).
 The schedule is generated in fixed blocks in draw order, so the transmissions
@@ -32,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from cosim.errors import UserError
+from cosim.sim.radio.phones import ADDRESS_PERIOD_S, MODELS, PHONES_OF_OS, Phone, make_phone
 
 PROBE_MODELS = ("paper", "android", "ios")
 MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
@@ -63,6 +69,8 @@ class EmitterSpec:
     the area. channel: the 2.4 GHz channel it is heard on (the sniffer's one).
     height_m: antenna height above ground (a phone in a hand or pocket).
     frames_per_scan: frames per transmission on the channel (0 = the model's).
+    phone: a phone model of cosim/sim/radio/phones.py, "random" (drawn among those
+    of the probe model's OS; the default of ios / android), or None (no elements).
     """
 
     mac: str
@@ -76,6 +84,7 @@ class EmitterSpec:
     channel: int = 6
     height_m: float = 1.5
     frames_per_scan: int = 0  # 0: the model's own (1 for 'paper', 1-3 for realistic); n: bursts of n frames
+    phone: str | None = "random"
 
     def __post_init__(self):
         where = f"device {self.mac!r}"
@@ -92,6 +101,8 @@ class EmitterSpec:
             raise UserError(f"{where}: walk_speed_mps must be in [0, 3] (a walk), got {self.walk_speed_mps}")
         if not 0 <= int(self.frames_per_scan) <= 8:
             raise UserError(f"{where}: frames_per_scan must be in [0, 8], got {self.frames_per_scan}")
+        if self.phone not in (None, "random") and self.phone not in MODELS:
+            raise UserError(f"{where}: phone must be one of {', '.join(MODELS)} or random, got {self.phone!r}")
         if not 1 <= int(self.channel) <= 14:
             raise UserError(f"{where}: channel must be a 2.4 GHz channel 1-14, got {self.channel}")
 
@@ -100,13 +111,15 @@ class EmitterSpec:
 class Transmissions:
     """Probe requests one device sent in a time window, in time order.
 
-    t_s (N,) float s; seq (N,) int 0-4095; mac (N,) str; channel: int.
+    t_s (N,) float s; seq (N,) int 0-4095; mac (N,) str; channel: int; ies_idx (N,) int:
+    which of the phone's element lists each frame carries (`Emitter.phone.ies`).
     """
 
     t_s: np.ndarray
     seq: np.ndarray
     mac: np.ndarray
     channel: int
+    ies_idx: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -129,7 +142,13 @@ class Emitter:
         self.spec = spec
         self.area_size_m = (float(area_size_m[0]), float(area_size_m[1]))
         # Separate streams for place, schedule and walk: adding a walk does not change the schedule.
+        # Identity (phone model, addresses, counter restarts) has its own as well, so a device
+        # flies the same schedule with randomisation on or off.
         place_rng, sched_rng, walk_rng = rng.spawn(3)
+        self._ident_rng = ident_rng = rng.spawn(1)[0]
+        self.phone: Phone | None = self._pick_phone(spec, ident_rng)
+        self._addr_mac = spec.mac
+        self._addr_until_s = -np.inf
         if spec.position_en is None:
             self.home_en = (float(place_rng.uniform(0, self.area_size_m[0])), float(place_rng.uniform(0, self.area_size_m[1])))
         else:
@@ -145,6 +164,7 @@ class Emitter:
         self._t_end_s = -np.inf
         self._seq = np.empty(0, dtype=np.int64)
         self._mac = np.empty(0, dtype="<U17")
+        self._ies_idx = np.empty(0, dtype=np.int64)
         self._t_next_scan = float(sched_rng.uniform(0.0, self._first_phase_s()))
         self._seq_next = int(sched_rng.integers(0, _SEQ_MOD))
         self._android_on = bool(sched_rng.random() < 0.5)
@@ -153,6 +173,16 @@ class Emitter:
         # Walk: waypoints (K,2) and the times (K,) they are reached.
         self._wp = np.array([self.home_en])
         self._wp_t = np.array([0.0])
+
+    @staticmethod
+    def _pick_phone(spec: EmitterSpec, rng: np.random.Generator) -> Phone | None:
+        name = spec.phone
+        if name == "random":
+            choices = PHONES_OF_OS.get(spec.probe_model) or (tuple(MODELS) if spec.mac_randomisation else ())
+            if not choices:
+                return None  # the paper's abstract phone: no elements unless it randomises
+            name = choices[int(rng.integers(len(choices)))]
+        return None if name is None else make_phone(name, rng)
 
     # -- schedule ---------------------------------------------------------
     def _first_phase_s(self) -> float:
@@ -221,17 +251,42 @@ class Emitter:
             step = np.ones(total, dtype=np.int64)
             step[first] = other + 1  # the jump lands on the first frame of each scan
             step[0] = 1
-        seq = (self._seq_next - 1 + np.cumsum(step)) % _SEQ_MOD
-        self._seq_next = int((seq[-1] + 1 + (rng.integers(_OTHER_CHANNELS, 3 * _OTHER_CHANNELS + 1) if s.probe_model != "paper" else 0)) % _SEQ_MOD)
         if s.mac_randomisation:
-            macs = random_local_macs(rng, _BLOCK)[scan_of]
+            scan_macs, new_addr = self._addresses(scan_t)
+            macs = scan_macs[scan_of]
+            if self.phone is not None and self.phone.model.seq_at_new_address == "reset":
+                # the counter restarts at a random value with each new address (iOS 16, Android 13)
+                step[first[new_addr]] = self._ident_rng.integers(0, _SEQ_MOD, size=int(new_addr.sum()))
         else:
             macs = np.full(total, s.mac, dtype="<U17")
+        seq = (self._seq_next - 1 + np.cumsum(step)) % _SEQ_MOD
+        self._seq_next = int((seq[-1] + 1 + (rng.integers(_OTHER_CHANNELS, 3 * _OTHER_CHANNELS + 1) if s.probe_model != "paper" else 0)) % _SEQ_MOD)
+        if self.phone is not None and self.phone.directed:
+            n_saved = len(self.phone.ies) - 1
+            ies_idx = np.where(k_in_burst == 0, 0, 1 + (k_in_burst - 1) % n_saved)  # wildcard, then by name
+        else:
+            ies_idx = np.zeros(total, dtype=np.int64)
         self._t = np.concatenate((self._t, t))
         self._t_list.extend(t.tolist())  # plain floats: bisect on them is ~20x cheaper than numpy scalars
         self._t_end_s = float(t[-1])
         self._seq = np.concatenate((self._seq, seq))
         self._mac = np.concatenate((self._mac, macs))
+        self._ies_idx = np.concatenate((self._ies_idx, ies_idx))
+
+    def _addresses(self, scan_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The address of each scan of a block (n,) str, and whether it is new there (n,) bool."""
+        rng = self._ident_rng
+        n = scan_t.size
+        fresh = random_local_macs(rng, n)
+        if self.phone is None or self.phone.model.new_address == "scan":
+            return fresh, np.ones(n, dtype=bool)
+        out, new = np.empty(n, dtype="<U17"), np.zeros(n, dtype=bool)
+        for i, t in enumerate(scan_t.tolist()):  # "minutes": an address lives for a drawn period
+            if t >= self._addr_until_s:
+                self._addr_mac, new[i] = fresh[i], True
+                self._addr_until_s = t + float(rng.uniform(*ADDRESS_PERIOD_S))
+            out[i] = self._addr_mac
+        return out, new
 
     def count_in(self, t0_s: float, t1_s: float) -> int:
         """How many transmissions fall in [t0_s, t1_s) (cheap: for polling at a high rate)."""
@@ -246,7 +301,8 @@ class Emitter:
         while self._t_end_s < t1_s:
             self._extend()
         i0, i1 = np.searchsorted(self._t, [t0_s, t1_s], side="left")
-        return Transmissions(self._t[i0:i1].copy(), self._seq[i0:i1].copy(), self._mac[i0:i1].copy(), self.channel)
+        return Transmissions(self._t[i0:i1].copy(), self._seq[i0:i1].copy(), self._mac[i0:i1].copy(), self.channel,
+                             self._ies_idx[i0:i1].copy())
 
     # -- position ---------------------------------------------------------
     def _extend_walk(self, t_s: float) -> None:

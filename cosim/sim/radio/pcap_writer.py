@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Iterable
 
 from cosim.frames import Frame
+from cosim.sim.radio.phones import ies_bytes
 
 LINKTYPE_RADIOTAP = 127
 RADIOTAP_PRESENT = (1 << 0) | (1 << 1) | (1 << 2) | (1 << 3) | (1 << 5) | (1 << 11)
@@ -46,10 +47,14 @@ def mac_bytes(mac: str) -> bytes:
     return bytes.fromhex(mac.replace(":", ""))
 
 
-def probe_request_mpdu(mac: str, seq: int, channel: int, fcs: bool = True) -> bytes:
-    """The 802.11 probe request MPDU: header, body (SSID, rates, DS parameter), optional FCS."""
+def probe_request_mpdu(mac: str, seq: int, channel: int, fcs: bool = True, ies=None) -> bytes:
+    """The 802.11 probe request MPDU: header, body, optional FCS. The body: the phone's elements
+    (ies, a ProbeIEs), or without them a generic one (SSID, rates, DS parameter)."""
     header = struct.pack("<BBH6s6s6sH", 0x40, 0x00, 0, _BROADCAST, mac_bytes(mac), _BROADCAST, (seq & 0x0FFF) << 4)
-    body = _IES + bytes([3, 1, channel & 0xFF])  # DS parameter set: the channel the phone is on
+    if ies is not None:
+        body = ies_bytes(ies, channel)
+    else:
+        body = _IES + bytes([3, 1, channel & 0xFF])  # DS parameter set: the channel the phone is on
     mpdu = header + body
     if fcs:
         mpdu += struct.pack("<I", zlib.crc32(mpdu) & 0xFFFFFFFF)  # FCS: CRC-32 over header and body
@@ -64,7 +69,7 @@ def radiotap_header(t_s: float, rssi_dbm: int, channel: int, fcs: bool = True) -
 
 def frame_packet(frame: Frame, fcs: bool = True) -> bytes:
     """One Frame -> radiotap + probe request bytes."""
-    return radiotap_header(frame.t_s, frame.rssi_dbm, frame.channel, fcs) + probe_request_mpdu(frame.mac, frame.seq, frame.channel, fcs)
+    return radiotap_header(frame.t_s, frame.rssi_dbm, frame.channel, fcs) + probe_request_mpdu(frame.mac, frame.seq, frame.channel, fcs, frame.ies)
 
 
 def _split_time(t_s: float, ticks_per_s: int) -> tuple[int, int]:

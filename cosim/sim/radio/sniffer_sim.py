@@ -26,7 +26,7 @@ class SurveyRecord:
     """Every transmission of a window, heard or not (arrays of length N).
 
     t_s, device (index), mac, seq, rssi_dbm (what would be reported), heard,
-    tx_enu (N,3), rx_enu (N,3).
+    tx_enu (N,3), rx_enu (N,3), ies_idx (which of the device's element lists).
     """
 
     t_s: np.ndarray
@@ -37,11 +37,13 @@ class SurveyRecord:
     heard: np.ndarray
     tx_enu: np.ndarray
     rx_enu: np.ndarray
+    ies_idx: np.ndarray
 
 
 def _empty_record() -> SurveyRecord:
     e = np.empty(0)
-    return SurveyRecord(e, e.astype(int), e.astype("<U17"), e.astype(int), e.astype(int), e.astype(bool), np.empty((0, 3)), np.empty((0, 3)))
+    return SurveyRecord(e, e.astype(int), e.astype("<U17"), e.astype(int), e.astype(int), e.astype(bool), np.empty((0, 3)), np.empty((0, 3)),
+                        e.astype(int))
 
 
 class SimulatedSniffer:
@@ -52,6 +54,8 @@ class SimulatedSniffer:
         self.emitters = list(emitters)
         self.channel = channel
         self.channel_number = int(channel_number)
+        # address -> index of the device that sent it (the truth association is scored against)
+        self.owner_of_mac: dict[str, int] = {}
 
     def survey(self, t0_s: float, t1_s: float, rx_position_at: PositionAt) -> SurveyRecord:
         """All transmissions on the monitored channel in [t0_s, t1_s), heard or not, in time order."""
@@ -67,7 +71,8 @@ class SimulatedSniffer:
             rx = np.asarray(rx_position_at(t), dtype=float).reshape(-1, 3)
             txp = em.position_at(t)
             rssi, heard = self.channel.receive(i, txp, rx, em.eirp_dbm)
-            parts.append((t, np.full(t.size, i), tx.mac, tx.seq, rssi, heard, txp, rx))
+            ies_idx = tx.ies_idx if tx.ies_idx is not None else np.zeros(t.size, dtype=np.int64)
+            parts.append((t, np.full(t.size, i), tx.mac, tx.seq, rssi, heard, txp, rx, ies_idx))
         if not parts:
             return _empty_record()
         cols = [np.concatenate(c) for c in zip(*parts)]
@@ -81,4 +86,12 @@ class SimulatedSniffer:
         s = self.survey(t0_s, t1_s, rx_position_at)
         h = s.heard
         ch = self.channel_number
-        return [Frame(t, m, r, q, ch) for t, m, r, q in zip(s.t_s[h].tolist(), s.mac[h].tolist(), s.rssi_dbm[h].tolist(), s.seq[h].tolist())]
+        phones = [em.phone for em in self.emitters]
+        owners = self.owner_of_mac
+        out = []
+        for t, m, r, q, d, k in zip(s.t_s[h].tolist(), s.mac[h].tolist(), s.rssi_dbm[h].tolist(), s.seq[h].tolist(),
+                                    s.device[h].tolist(), s.ies_idx[h].tolist()):
+            owners[m] = d
+            p = phones[d]
+            out.append(Frame(t, m, r, q, ch, None if p is None else p.ies[k]))
+        return out
