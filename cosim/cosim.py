@@ -73,8 +73,9 @@ def mission_config(scenario: Scenario) -> MissionConfig:
                          alt_m=f.alt_m, airspeed_mps=f.airspeed_mps, loiter_radius_m=f.loiter_radius_m,
                          planner=planner_params(scenario), capacity_wh=scenario.battery.capacity_wh,
                          reserve_pct=scenario.battery.reserve_pct, home_en=f.home_en,
-                         focus_mac=scenario.devices[0].mac,
-                         bayes=scenario.planner.bayes if scenario.planner.method == "bayes" else None)
+                         focus_mac=scenario.devices[scenario.target].mac if scenario.planner.identity == "mac" else None,
+                         bayes=scenario.planner.bayes if scenario.planner.method == "bayes" else None,
+                         identity=scenario.planner.identity)
 
 
 def time_limit_s(scenario: Scenario) -> float:
@@ -123,7 +124,8 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
         link.add_hook(tlog.record)
     # A batch keeps its per-run logs buffered (written out when the run ends, or fails):
     # the summary is what it needs, and a write per row costs a batch ~3 % of its time.
-    logs = MissionLogs(out_dir, flush_rows=full_logs, regions=scenario.planner.method == "bayes")
+    logs = MissionLogs(out_dir, flush_rows=full_logs, regions=scenario.planner.method == "bayes",
+                       device_column=scenario.planner.identity == "device")
     mission = Mission(link, WorldFrames(world), mission_config(scenario), logs,
                       np.random.default_rng(world.onboard_seed))
     limit_s = time_limit_s(scenario)
@@ -158,21 +160,24 @@ def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wa
     t_search = mission.t_end_search_s if mission.t_end_search_s is not None else t_end
     area_m = (scenario.area.width_m, scenario.area.height_m)
     truth = world.device_positions_en(t_end)
+    keys = device_keys(scenario, mission, world.sniffer.owner_of_mac)
+    identity = scenario.planner.identity == "device" or any(d.probe.mac_randomisation for d in scenario.devices)
     devices = []
-    for spec, true_enu in zip(scenario.devices, truth):
-        est = mission.planner.estimates.get(spec.mac)
+    for spec, true_enu, key in zip(scenario.devices, truth, keys):
+        est = mission.planner.estimates.get(key)
         est_enu = None if est is None else [round(est.east_m, 2), round(est.north_m, 2), 0.0]
         devices.append({
             "mac": spec.mac,
+            **({"device_key": key} if identity else {}),
             "true_enu_m": [round(v, 2) for v in true_enu],
             "estimate_enu_m": est_enu,
             "error_m": None if est is None else round(math.hypot(est.east_m - true_enu[0], est.north_m - true_enu[1]), 2),
-            "time_to_fix_s": None if spec.mac not in mission.first_fix_t_s else round(mission.first_fix_t_s[spec.mac], 2),
-            "n_frames": mission.frames_kept.get(spec.mac, 0),
-            "n_measurements": mission.planner.n_measurements(spec.mac) if spec.mac in mission.planner.device_macs() else 0,
-            "error_vs_time": error_vs_time(mission.estimate_history, spec.mac, true_enu, area_m, t_search),
-            "crb_rms_m": _crb(scenario, mission, spec.mac, true_enu, t_search),
-            **_region(scenario, mission, spec.mac, true_enu),
+            "time_to_fix_s": None if key not in mission.first_fix_t_s else round(mission.first_fix_t_s[key], 2),
+            "n_frames": mission.frames_kept.get(key, 0),
+            "n_measurements": mission.planner.n_measurements(key) if key in mission.planner.device_macs() else 0,
+            "error_vs_time": error_vs_time(mission.estimate_history, key, true_enu, area_m, t_search),
+            "crb_rms_m": _crb(scenario, mission, key, true_enu, t_search),
+            **_region(scenario, mission, key, true_enu),
         })
     battery = vehicle.battery
     capacity = scenario.battery.capacity_wh
@@ -189,7 +194,9 @@ def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wa
         "terminated": mission.terminated or "budget",
         "home_reached": mission.t_home_s is not None,
         "devices": devices,
-        "error_vs_time": error_vs_time(mission.estimate_history, scenario.devices[0].mac, truth[0], area_m, t_search),
+        **({"target": scenario.target} if scenario.target else {}),
+        "error_vs_time": error_vs_time(mission.estimate_history, keys[scenario.target], truth[scenario.target], area_m,
+                                       t_search),
         "energy": {
             "capacity_wh": capacity,
             "used_wh": round(battery.consumed_wh, 4),
@@ -201,10 +208,42 @@ def summarise(scenario: Scenario, world: World, mission: Mission, link: Link, wa
                     "vehicle_received": world.mav.received},
         "frames": {"heard": world.frames_heard, "kept": sum(mission.frames_kept.values()),
                    "dropped": dict(sorted(mission.frames_dropped.items()))},
+        **({"association": association_summary(scenario, mission, world.sniffer.owner_of_mac)} if identity else {}),
         "decisions": mission.decisions,
         "planner_rejected": dict(sorted(mission.planner.rejected.items())),
         "failures": list(mission.failures),
     }
+
+
+def device_keys(scenario: Scenario, mission: Mission, owner_of_mac: dict[str, int]) -> list[str]:
+    """The onboard key of each scenario device: the one most of its frames went to (its address, when
+    nothing randomises and identity is mac - as before association existed)."""
+    per_device: list[dict[str, int]] = [{} for _ in scenario.devices]
+    for (mac, key), n in mission.frames_by_address.items():
+        i = owner_of_mac.get(mac)
+        if i is not None:
+            per_device[i][key] = per_device[i].get(key, 0) + n
+    out = []
+    for spec, counts in zip(scenario.devices, per_device):
+        out.append(max(counts, key=lambda k: (counts[k], k)) if counts else spec.mac)
+    return out
+
+
+def association_summary(scenario: Scenario, mission: Mission, owner_of_mac: dict[str, int]) -> dict:
+    """How the frames the mission kept were grouped, against the truth of who sent them."""
+    from cosim.onboard.radio.associate import grouping_scores
+
+    true, found = [], []
+    for (mac, key), n in sorted(mission.frames_by_address.items()):
+        i = owner_of_mac.get(mac)
+        if i is not None:
+            true += [i] * n
+            found += [key] * n
+    g = grouping_scores(true, found)
+    return {"identity": scenario.planner.identity, "addresses": len({m for m, _ in mission.frames_by_address}),
+            "devices_found": len(mission.frames_kept), "pairwise_precision": round(g["precision"], 4),
+            "pairwise_recall": round(g["recall"], 4), "mixed_groups": g["mixed_groups"],
+            "largest_group_share": [round(g["largest_group_share"].get(i, 0.0), 4) for i in range(len(scenario.devices))]}
 
 
 def _crb(scenario: Scenario, mission: Mission, mac: str, true_enu, t_end_s: float) -> float | None:

@@ -17,6 +17,7 @@ from cosim.errors import UserError
 from cosim.geo import GeoOrigin
 from cosim.onboard.locate.bayes_planner import BayesParams
 from cosim.onboard.locate.radio_model import RadioModel
+from cosim.sim.radio.phones import MODELS as PHONE_MODELS
 from cosim.yamlpath import Doc, Section, load_yaml
 
 MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
@@ -24,6 +25,7 @@ TURBULENCE = ("none", "light", "moderate", "severe")
 PROBE_MODELS = ("paper", "android", "ios")
 MULTI = ("single", "sequential", "max")
 METHODS = ("paper", "bayes")
+IDENTITIES = ("device", "mac")
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class ProbeSpec:
     dt_s: float = 20.0  # paper model: inter-transmission time uniform in [dt - eps, dt + eps]
     eps_s: float = 5.0
     mac_randomisation: bool = False
+    phone: str = "random"  # a phone model (cosim/sim/radio/phones.py), or drawn from the seed
 
 
 @dataclass(frozen=True)
@@ -112,6 +115,9 @@ class PlannerSpec:
     multi: str = "single"
     method: str = "paper"  # paper: the GP-EI of the paper; bayes: the Bayesian locator
     bayes: BayesParams = field(default_factory=BayesParams)
+    # device: frames grouped into devices (onboard/radio/associate.py); mac: one device per address.
+    # Default: device when a device randomises its address, else mac.
+    identity: str = "mac"
 
 
 @dataclass(frozen=True)
@@ -140,6 +146,7 @@ class Scenario:
     battery: BatterySpec
     budget: BudgetSpec
     overrides: tuple[str, ...] = field(default=())
+    target: int = 0  # the device whose error is the run's headline (index into devices)
 
     def with_seed(self, seed: int) -> "Scenario":
         from dataclasses import replace
@@ -240,7 +247,11 @@ def _devices(doc: Doc, area: AreaSpec) -> tuple[DeviceSpec, ...]:
         model = p.choice("model", PROBE_MODELS, "paper")
         dt = p.number("dt_s", 20.0, lo=0.05, hi=600)
         eps = p.number("eps_s", min(5.0, dt), lo=0, hi=dt)
-        probe = ProbeSpec(model, dt, eps, p.flag("mac_randomisation", False))
+        phone = p.choice("phone", ("random", *PHONE_MODELS), "random")
+        if phone != "random" and model in ("ios", "android") and PHONE_MODELS[phone].os != model:
+            raise doc.error(("devices", i, "probe", "phone"), f"{phone} is an {PHONE_MODELS[phone].os} phone, "
+                                                               f"but the probe model is {model}")
+        probe = ProbeSpec(model, dt, eps, p.flag("mac_randomisation", False), phone)
         p.done()
         walk = sec.number("walk_speed_mps", 0.0, lo=0, hi=3)
         sec.done()
@@ -274,7 +285,7 @@ def _channel(doc: Doc, base: Path | None) -> ChannelSpec:
     return spec
 
 
-def _planner(doc: Doc) -> PlannerSpec:
+def _planner(doc: Doc, randomising: bool) -> PlannerSpec:
     sec = Section(doc, ("planner",))
     d = PlannerSpec()
     hp = sec.raw("hyperparams", None)
@@ -302,9 +313,27 @@ def _planner(doc: Doc) -> PlannerSpec:
         multi=sec.choice("multi", MULTI, d.multi),
         method=sec.choice("method", METHODS, d.method),
         bayes=_bayes(sec.sub("bayes")),
+        identity=sec.choice("identity", IDENTITIES, "device" if randomising else "mac"),
     )
     sec.done()
     return spec
+
+
+def _target(doc: Doc, devices: tuple[DeviceSpec, ...]) -> int:
+    """target: {device: INDEX} or {phone: MODEL} (the first device with that phone); default device 0."""
+    if doc.data.get("target") is None:
+        return 0
+    sec = Section(doc, ("target",))
+    if sec.raw("phone", None) is not None:
+        phone = sec.choice("phone", tuple(PHONE_MODELS))
+        sec.done()
+        for i, d in enumerate(devices):
+            if d.probe.phone == phone:
+                return i
+        raise doc.error(("target", "phone"), f"no device has probe.phone: {phone}")
+    index = sec.number("device", 0, lo=0, hi=len(devices) - 1, integer=True)
+    sec.done()
+    return index
 
 
 def _bayes(sec: Section) -> BayesParams:
@@ -350,7 +379,7 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     name = top.text("name", path.stem if path else "scenario")
     seed = top.number("seed", 0, lo=0, hi=2**32 - 1, integer=True)
     area = _area(doc)
-    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget"}
+    top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget", "target"}
     gps_sec = Section(doc, ("gps",))
     gps = GpsSpec(gps_sec.number("rate_hz", 5.0, lo=1, hi=20), gps_sec.number("sigma_m", 2.5, lo=0, hi=20))
     gps_sec.done()
@@ -360,10 +389,12 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     bud = Section(doc, ("budget",))
     budget = BudgetSpec(bud.number("search_s", 900.0, lo=60, hi=6 * 3600))
     bud.done()
+    devices = _devices(doc, area)
     scenario = Scenario(
         name=name, path=path, seed=seed, area=area, flight=_flight(doc, area), wind=_wind(doc),
-        devices=_devices(doc, area), channel=_channel(doc, path.parent if path else None), gps=gps,
-        planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides),
+        devices=devices, channel=_channel(doc, path.parent if path else None), gps=gps,
+        planner=_planner(doc, any(d.probe.mac_randomisation for d in devices)), battery=battery, budget=budget,
+        overrides=tuple(overrides), target=_target(doc, devices),
     )
     top.done()
     if scenario.planner.multi == "single" and len(scenario.devices) > 1:

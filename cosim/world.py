@@ -21,7 +21,7 @@ from cosim.sim.flight.vehicle import Vehicle
 def emitter_specs(scenario: Scenario) -> list[EmitterSpec]:
     return [EmitterSpec(mac=d.mac, position_en=d.position_en, eirp_dbm=d.eirp_dbm, probe_model=d.probe.model,
                         dt_s=d.probe.dt_s, eps_s=d.probe.eps_s, mac_randomisation=d.probe.mac_randomisation,
-                        walk_speed_mps=d.walk_speed_mps, channel=scenario.channel.wifi_channel)
+                        walk_speed_mps=d.walk_speed_mps, channel=scenario.channel.wifi_channel, phone=d.probe.phone)
             for d in scenario.devices]
 
 

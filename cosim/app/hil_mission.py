@@ -139,7 +139,7 @@ class HilMission:
             self.link = link = Link(transport)
             tlog = TlogWriter(self.out_dir / "flight.tlog")
             link.add_hook(tlog.record)
-            logs = MissionLogs(self.out_dir)
+            logs = MissionLogs(self.out_dir, device_column=self.scenario.planner.identity == "device")
             self.frames.link = link
             link.wait_vehicle(self.connect_timeout_s)
             rng = np.random.default_rng(seed_streams(self.scenario.seed)["onboard"])
@@ -169,7 +169,7 @@ class HilMission:
             return summary
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
                  for em in self.frames.emitters]
-        devices, _ = device_summaries(m, self.scenario, truth)
+        devices, _ = device_summaries(m, self.scenario, truth, self.frames.sniffer.owner_of_mac)
         summary.update({
             "terminated": m.terminated or "stopped",  # stopped: the bridge's run ended first (see phase)
             "phase": m.phase,

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cosim import error_vs_time, mission_config
+from cosim.cosim import device_keys, error_vs_time, mission_config
 from cosim.errors import UserError
 from cosim.onboard.radio.frame_sources import LiveFrames, ReplayFrames
 from cosim.frames import Frame
@@ -92,7 +92,8 @@ def search_config(scenario: Scenario) -> MissionConfig:
     return dataclasses.replace(mission_config(scenario), command_airspeed=True)
 
 
-def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tuple[list[dict], list | None]:
+def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None,
+                     owner_of_mac: dict | None = None) -> tuple[list[dict], list | None]:
     """summary.json's devices, and the first device's error_vs_time, on mission time.
 
     truth_enu: the scenario devices' true (east, north, up) m (a `sim:` sniffer), or None (unknown:
@@ -108,10 +109,11 @@ def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tu
     area_m = (scenario.area.width_m, scenario.area.height_m)
     history = [] if t0 is None else [(t - t0, mac, e, n) for t, mac, e, n in mission.estimate_history]
     devices = []
-    for spec, true in zip(scenario.devices, truth_enu):
-        est = ests.get(spec.mac)
-        fix_t = mission.first_fix_t_s.get(spec.mac)
-        evt = None if t0 is None else error_vs_time(history, spec.mac, true, area_m, t_end - t0)
+    keys = device_keys(scenario, mission, owner_of_mac or {})
+    for spec, true, key in zip(scenario.devices, truth_enu, keys):
+        est = ests.get(key)
+        fix_t = mission.first_fix_t_s.get(key)
+        evt = None if t0 is None else error_vs_time(history, key, true, area_m, t_end - t0)
         devices.append({
             "mac": spec.mac, "true_enu_m": [round(float(v), 2) for v in true],
             "estimate_enu_m": None if est is None else [round(est.east_m, 2), round(est.north_m, 2), 0.0],
@@ -119,7 +121,7 @@ def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tu
             "time_to_fix_s": None if fix_t is None or t0 is None else round(fix_t - t0, 2),
             "n_measurements": 0 if est is None else est.n_measurements,
             "converged": None if est is None else est.converged,
-            "n_frames": mission.frames_kept.get(spec.mac, 0), "error_vs_time": evt})
+            "n_frames": mission.frames_kept.get(key, 0), "error_vs_time": evt})
     return devices, devices[0]["error_vs_time"] if devices else None
 
 
@@ -163,7 +165,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.require_signing(signing_key)
     tlog = TlogWriter(out_dir / "flight.tlog")
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir)
+    logs = MissionLogs(out_dir, device_column=scenario.planner.identity == "device")
     wall0 = time.monotonic()
     try:
         link.wait_vehicle(connect_timeout_s)
@@ -189,7 +191,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
                  for em in frames.emitters]
-    devices, evt = device_summaries(mission, scenario, truth)
+    devices, evt = device_summaries(mission, scenario, truth,
+                                    frames.sniffer.owner_of_mac if truth is not None else None)
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),

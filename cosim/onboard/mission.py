@@ -54,7 +54,10 @@ and `cosim hil --mission` set it; `cosim run` does not (the simulated autopilot
 cruises at the scenario's airspeed already, and its runs stay byte-identical).
 
 Frames are placed where the position filter says the drone was at each frame's
-own time, then handed to the planner. The reserve rule watches the energy the
+own time, then handed to the planner under their device's key: with `identity`
+"device" the device id the online association gives (onboard/radio/associate.py:
+one phone behind many random addresses is one device), with "mac" the address
+itself (one device per address, the paper's way). The reserve rule watches the energy the
 autopilot reports (BATTERY_STATUS energy consumed, else SYS_STATUS remaining %)
 against the cost of flying home into the reported wind (WIND, or PX4's WIND_COV)
 plus the reserve (`BatteryWatch`: the power, the energy used and left, and whose
@@ -82,6 +85,7 @@ from cosim.onboard.energy import ReserveRule, wind_to_en
 from cosim.frames import Frame
 from cosim.onboard.mission_logs import MissionLogs
 from cosim.onboard.navfilter import NavFilter
+from cosim.onboard.radio.associate import Associator
 from cosim.onboard.locate.bayes_planner import BayesParams, BayesPlanner
 from cosim.onboard.locate.planner import Area, Planner, PlannerParams
 
@@ -157,6 +161,7 @@ class MissionConfig:
     # The vehicle's home may lie this far outside the area (as the scenario's own flight.home_en may).
     home_margin_m: float = 2000.0
     command_airspeed: bool = False  # DO_CHANGE_SPEED to airspeed_mps (see the module docstring)
+    identity: str = "mac"  # "device": frames keyed by associated device id; "mac": by address
 
 
 @dataclass
@@ -187,6 +192,8 @@ class Mission:
         self.planner = (Planner(config.area, config.planner, rng) if config.bayes is None
                         else BayesPlanner(config.area, config.planner, rng, config.bayes))
         self.nav = NavFilter()
+        self.associator = Associator() if config.identity == "device" else None
+        self.frames_by_address: dict[tuple[str, str], int] = {}  # (address, device key) -> frames
         self.reserve = ReserveRule(config.capacity_wh, config.reserve_pct)
         self.phase = "connect"
         self.terminated: str | None = None
@@ -634,13 +641,16 @@ class Mission:
                 self.frames_dropped["no_position_yet"] = self.frames_dropped.get("no_position_yet", 0) + 1
                 continue
             e, n, up = (float(v) for v in pos)
+            key = f.mac if self.associator is None else self.associator.assign(f, (e, n, up))
             if self.phase in ("scan", "search"):
-                self.planner.on_measurement(f.t_s, f.mac, f.rssi_dbm, e, n, up)
-            self.frames_kept[f.mac] = self.frames_kept.get(f.mac, 0) + 1
-            self.placed_frames.setdefault(f.mac, []).append((f.t_s, e, n, up))
+                self.planner.on_measurement(f.t_s, key, f.rssi_dbm, e, n, up)
+            self.frames_kept[key] = self.frames_kept.get(key, 0) + 1
+            pair = (f.mac, key)
+            self.frames_by_address[pair] = self.frames_by_address.get(pair, 0) + 1
+            self.placed_frames.setdefault(key, []).append((f.t_s, e, n, up))
             if self.logs is not None:
-                self.logs.packets.row((f"{f.t_s:.6f}", f.mac, f.rssi_dbm, f.seq, f.channel, f"{e:.2f}", f"{n:.2f}",
-                                       f"{up:.2f}"))
+                row = (f"{f.t_s:.6f}", f.mac, f.rssi_dbm, f.seq, f.channel, f"{e:.2f}", f"{n:.2f}", f"{up:.2f}")
+                self.logs.packets.row(row if self.associator is None else row + (key,))
 
     def _search_step(self) -> None:
         t = self._t_s

@@ -1,7 +1,8 @@
 """The mission's run-folder logs, written as they happen and flushed row by row.
 
 `track.csv` (the vehicle as it reports itself), `packets.csv` (every frame kept,
-placed where the position filter says the drone was), `estimates.csv` (each new
+placed where the position filter says the drone was; with device association a
+last column, `device`, the id of the device the frame was put with), `estimates.csv` (each new
 estimate of each device), and `flight.tlog` through the link's message hook. A
 crash or Ctrl-C loses at most the row being written. With flush_rows=False (the
 runs of a batch) rows are buffered and written when the logs close.
@@ -39,14 +40,16 @@ class _CsvLog:
 
 class MissionLogs:
     """Opens the CSV logs in `out_dir`; `close()` is idempotent. regions: also `regions.csv`, the 90 %
-    credible region of every estimate (a locator that gives one)."""
+    credible region of every estimate (a locator that gives one). device_column: packets.csv
+    also says each frame's device id (the mission associates addresses into devices)."""
 
-    def __init__(self, out_dir: Path, flush_rows: bool = True, regions: bool = False):
+    def __init__(self, out_dir: Path, flush_rows: bool = True, regions: bool = False, device_column: bool = False):
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
         self.out_dir = out_dir
         self.track = _CsvLog(out_dir / "track.csv", TRACK_COLUMNS, flush_rows)
-        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS, flush_rows)
+        self.packets = _CsvLog(out_dir / "packets.csv", PACKET_COLUMNS + (("device",) if device_column else ()),
+                               flush_rows)
         self.estimates = _CsvLog(out_dir / "estimates.csv", ESTIMATE_COLUMNS, flush_rows)
         self.regions = _CsvLog(out_dir / "regions.csv", REGION_COLUMNS, flush_rows) if regions else None
 
