@@ -25,9 +25,11 @@ frame, as it arrives, a stable device id:
    - RSSI impossible for where the drone was (given `rx_enu`): the distances
      the two readings imply on a nominal path-loss law must fit the drone's
      own movement between them, within `rssi_margin_db`.
+   - a sequence number that does not continue the counter of a candidate whose
+     counter went on at every address change so far (iOS 15, Android 10
+     phones keep counting);
    And what ranks the rest: a sequence number that continues the candidate's
-   counter (many phones keep counting across an address change), then the
-   most recently heard. (A rule "one phone, one address at a time" does not
+   counter, then the most recently heard. (A rule "one phone, one address at a time" does not
    hold: iOS 16 moves to a new address for each channel of one scan, tens of
    ms apart, in the captures above.) Two phones of one model and OS whose
    counters restart at each address change look alike to all of this; they
@@ -48,6 +50,7 @@ from cosim.probe_ies import ProbeIEs, is_randomised
 
 SEQ_MOD = 4096
 SEQ_CONTINUES = 64  # a jump this small (mod 4096) after an address change continues the counter
+PROVEN_CONTINUES = 3  # address changes, all continued, before a counter jump rules a device out
 PRUNE_EVERY = 4096  # frames between two sweeps of the address table
 # Nominal path loss for the RSSI rule (REFERENCE.md: phone EIRP 10-18 dBm, 40 dB at 1 m, exponent 2-2.5).
 NOMINAL_P1M_DBM = 15.0 - 40.0
@@ -115,7 +118,7 @@ class Associator:
         if hit is not None:
             d = hit[0]
             self._by_mac[f.mac] = (d, f.t_s)
-            return self._update(d, f, rx_enu).id
+            return self._update(d, f, rx_enu, bridge=True).id
         randomised = is_randomised(f.mac) or not self.trust_global
         d = self._link(f, rx_enu) if randomised else None
         if d is None:
@@ -126,8 +129,9 @@ class Associator:
         self._by_mac[f.mac] = (d, f.t_s)
         return self._update(d, f, rx_enu).id
 
-    def _update(self, d: Device, f: Frame, rx_enu) -> Device:
-        """Count f into d; -> the device f belongs to (d, or the one d was merged into)."""
+    def _update(self, d: Device, f: Frame, rx_enu, bridge: bool = False) -> Device:
+        """Count f into d; -> the device f belongs to (d, or the one d was merged into). bridge: f's
+        address is already d's, so elements another device holds make the two one phone."""
         d.frames += 1
         if f.t_s > d.last_t_s:
             d.last_t_s = f.t_s
@@ -138,7 +142,7 @@ class Associator:
         if ies is not None and d.randomised:
             key = association_key(ies)
             if key not in d.keys:
-                others = self._by_key.get(key)
+                others = self._by_key.get(key) if bridge else None
                 if others:
                     # One address, two fingerprints: both devices are this phone (it sends two element
                     # lists); the one known longer absorbs the other.
@@ -199,6 +203,8 @@ class Associator:
             if rx_enu is not None and d.rx_enu is not None and not self._rssi_plausible(d, f, rx_enu):
                 continue
             continues = (f.seq - d.seq) % SEQ_MOD <= SEQ_CONTINUES
+            if not continues and d.seq_continued >= PROVEN_CONTINUES and d.seq_continued == d.addresses - 1:
+                continue  # its counter went on at every change so far: a jump is another phone
             rank = (continues, d.last_t_s)
             if best_rank is None or rank > best_rank:
                 best, best_rank = d, rank
