@@ -209,3 +209,14 @@ def test_the_radiotap_fixture_frames_still_carry_their_elements():
     r = read_capture("tests/fixtures/probes_le_fcs.pcap")
     assert r.frames and all(f.ies is not None and f.ies.ids[:2] == (0, 1) for f in r.frames)
     assert struct.calcsize("<I") == 4
+
+
+def test_a_new_element_list_every_frame_cannot_grow_memory_without_bound(monkeypatch):
+    from cosim.onboard.radio import associate
+
+    monkeypatch.setattr(associate, "MAX_KEYS", 100)
+    a = Associator(max_devices=20)
+    for i in range(1000):
+        ies = ProbeIEs(ids=(0, 1), rates=i.to_bytes(2, "big"))
+        a.assign(Frame(float(i), f"02:00:00:00:{i // 256:02x}:{i % 256:02x}", -70, i, 6, ies))
+    assert len(a._key_ids) <= 100 and a.keys_forgotten >= 9 and len(a.devices) <= 20

@@ -46,15 +46,20 @@ import math
 from dataclasses import dataclass, field
 
 from cosim.frames import Frame
-from cosim.probe_ies import ProbeIEs, is_randomised
+from cosim.probe_ies import ProbeIEs
 
 SEQ_MOD = 4096
 SEQ_CONTINUES = 64  # a jump this small (mod 4096) after an address change continues the counter
 PROVEN_CONTINUES = 3  # address changes, all continued, before a counter jump rules a device out
 PRUNE_EVERY = 4096  # frames between two sweeps of the address table
+KEY_MEMO_SIZE = 4096  # element lists remembered with their key (directed SSIDs make a few per phone)
+MAX_KEYS = 65536  # distinct fingerprints before they are all forgotten (only hostile input gets there)
 # Nominal path loss for the RSSI rule (REFERENCE.md: phone EIRP 10-18 dBm, 40 dB at 1 m, exponent 2-2.5).
 NOMINAL_P1M_DBM = 15.0 - 40.0
 NOMINAL_EXPONENT = 2.2
+
+
+_LOCAL_NIBBLES = frozenset("2367abefABEF")  # second hex digit of a locally administered first octet
 
 
 def association_key(ies: ProbeIEs | None) -> tuple | None:
@@ -99,12 +104,15 @@ class Associator:
         self.rssi_margin_db = rssi_margin_db
         self.devices: dict[str, Device] = {}
         self._by_mac: dict[str, tuple[Device, float]] = {}
-        self._by_key: dict[tuple, list[Device]] = {}
+        self._by_key: dict[int, list[Device]] = {}
+        self._key_id: dict[ProbeIEs, int] = {}  # element list -> the small int naming its association key
+        self._key_ids: dict[tuple, int] = {}
         self._by_ssid: dict[bytes, list[Device]] = {}
         self._n_new = 0
         self._since_prune = 0
         self.frames = 0
         self.forgotten_devices = 0
+        self.keys_forgotten = 0
         self.merged: dict[str, str] = {}  # id of a device found to be another -> that one's id
 
     # ------------------------------------------------------------------ the hot path
@@ -119,7 +127,7 @@ class Associator:
             d = hit[0]
             self._by_mac[f.mac] = (d, f.t_s)
             return self._update(d, f, rx_enu, bridge=True).id
-        randomised = is_randomised(f.mac) or not self.trust_global
+        randomised = f.mac[1] in _LOCAL_NIBBLES or not self.trust_global
         d = self._link(f, rx_enu) if randomised else None
         if d is None:
             d = self._new_device(f, rx_enu, randomised)
@@ -140,7 +148,7 @@ class Associator:
             d.rx_enu = rx_enu
         ies = f.ies
         if ies is not None and d.randomised:
-            key = association_key(ies)
+            key = self._key(ies)
             if key not in d.keys:
                 others = self._by_key.get(key) if bridge else None
                 if others:
@@ -158,6 +166,26 @@ class Associator:
                     d.ssids.add(s)
                     self._by_ssid.setdefault(s, []).append(d)
         return d
+
+    def _key(self, ies: ProbeIEs) -> int:
+        k = self._key_id.get(ies)
+        if k is None:
+            if len(self._key_id) >= KEY_MEMO_SIZE:
+                self._key_id.clear()
+            if len(self._key_ids) >= MAX_KEYS:
+                self._forget_keys()
+            k = self._key_id[ies] = self._key_ids.setdefault(association_key(ies), len(self._key_ids))
+        return k
+
+    def _forget_keys(self) -> None:
+        """Hostile input (a new element list every frame): drop every fingerprint learnt; the devices,
+        their addresses and their saved networks stay."""
+        self._key_ids.clear()
+        self._key_id.clear()
+        self._by_key.clear()
+        for d in self.devices.values():
+            d.keys.clear()
+        self.keys_forgotten += 1
 
     def _merge(self, gone: Device, into: Device) -> None:
         """Device `gone` is `into`: its counts, fingerprints, SSIDs and addresses move over."""
@@ -189,7 +217,7 @@ class Associator:
     def _candidates(self, f: Frame) -> list[Device]:
         if f.ies is None:
             return []
-        found = list(self._by_key.get(association_key(f.ies), ()))
+        found = list(self._by_key.get(self._key(f.ies), ()))
         for s in f.ies.ssids:
             found.extend(d for d in self._by_ssid.get(s, ()) if d not in found)
         return found
