@@ -220,3 +220,10 @@ def test_a_new_element_list_every_frame_cannot_grow_memory_without_bound(monkeyp
         ies = ProbeIEs(ids=(0, 1), rates=i.to_bytes(2, "big"))
         a.assign(Frame(float(i), f"02:00:00:00:{i // 256:02x}:{i % 256:02x}", -70, i, 6, ies))
     assert len(a._key_ids) <= 100 and a.keys_forgotten >= 9 and len(a.devices) <= 20
+
+
+def test_the_phone_fixture_reads_back_wps_uuid_directed_ssid_and_he():
+    r = read_capture("tests/fixtures/probes_phone_ies.pcap")  # tests/fixtures/make_captures.py: phone_packets
+    assert r.error is None and len(r.frames) == 5 and r.stats.skipped == {}
+    assert sum(bool(f.ies.wps_uuid) for f in r.frames) == 1 and r.frames[-1].ies.ssids == (b"home-net",)
+    assert any(65315 in f.ies.ids and f.ies.he_cap for f in r.frames)
