@@ -34,6 +34,7 @@ def load(folder: Path, t_s: float) -> dict[int, dict]:
         s = json.loads(p.read_text())
         a = s.get("association", {})
         out[int(s["seed"])] = {"error_m": error_at(s["error_vs_time"], t_s), "precision": a.get("pairwise_precision"),
+                               "recall": a.get("pairwise_recall"),
                                "mixed": a.get("mixed_groups"), "devices_found": a.get("devices_found"),
                                "addresses": a.get("addresses"), "frames": s["frames"]["kept"]}
     return out
@@ -56,6 +57,7 @@ def compare(conditions: dict[str, Path], t_s: float) -> dict:
         prec = [r[s]["precision"] for s in seeds if r[s]["precision"] is not None]
         if prec:
             row.update({"min_pairwise_precision": round(min(prec), 4),
+                        "mean_pairwise_recall": round(float(np.mean([r[s]["recall"] for s in seeds])), 4),
                         "runs_with_a_mixed_group": int(sum(r[s]["mixed"] > 0 for s in seeds)),
                         "mean_devices_found": round(float(np.mean([r[s]["devices_found"] for s in seeds])), 2),
                         "mean_addresses": round(float(np.mean([r[s]["addresses"] for s in seeds])), 1)})
@@ -73,14 +75,15 @@ def markdown(res: dict) -> str:
     lines = [f"Paired, seeds {res['seeds'][0]}-{res['seeds'][1]} ({res['runs']} runs), target error at "
              f"{res['t_s']:g} s; reference {res['reference']}.", "",
              "| condition | mean error | median | < 100 m | mean vs reference (95 % CI) | devices found | "
-             "addresses | min pairwise precision | runs with a mixed group |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "addresses | min pairwise precision | mean pairwise recall | runs with a mixed group |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for k, r in res["conditions"].items():
         ch = "-" if "mean_change" not in r else (f"{100 * r['mean_change']:+.1f} % ({100 * r['mean_change_95ci'][0]:+.1f}"
                                                  f" .. {100 * r['mean_change_95ci'][1]:+.1f} %)")
         lines.append(f"| {k} | {r['mean_error_m']:.1f} m | {r['median_error_m']:.1f} m | {100 * r['under_100m']:.0f} % | "
                      f"{ch} | {r.get('mean_devices_found', '-')} | {r.get('mean_addresses', '-')} | "
-                     f"{r.get('min_pairwise_precision', '-')} | {r.get('runs_with_a_mixed_group', '-')} |")
+                     f"{r.get('min_pairwise_precision', '-')} | {r.get('mean_pairwise_recall', '-')} | "
+                     f"{r.get('runs_with_a_mixed_group', '-')} |")
     return "\n".join(lines)
 
 

@@ -102,6 +102,9 @@ class Associator:
         # their local bit means nothing).
         self.trust_global = trust_global
         self.rssi_margin_db = rssi_margin_db
+        # (farthest, nearest) nominal distance of each whole-dBm reading -128..127, margin included
+        self._bounds = [(_nominal_distance_m(r - rssi_margin_db), _nominal_distance_m(r + rssi_margin_db))
+                        for r in range(-128, 128)]
         self.devices: dict[str, Device] = {}
         self._by_mac: dict[str, tuple[Device, float]] = {}
         self._by_key: dict[int, list[Device]] = {}
@@ -241,14 +244,14 @@ class Associator:
         return best
 
     def _rssi_plausible(self, d: Device, f: Frame, rx_enu) -> bool:
-        """Could one phone give both readings, the drone having moved from d.rx_enu to rx_enu?"""
+        """Could one phone give both readings, the drone having moved from d.rx_enu to rx_enu?
+
+        Each reading, widened by rssi_margin_db both ways, bounds the phone's distance on the nominal
+        law; the two ranges must overlap once widened by the drone's movement (triangle inequality)."""
         moved_m = math.dist(d.rx_enu, rx_enu)
-        d1 = _nominal_distance_m(d.rssi_dbm - self.rssi_margin_db)  # the farthest the phone can have been
-        d1_near = _nominal_distance_m(d.rssi_dbm + self.rssi_margin_db)
-        d2_far = _nominal_distance_m(f.rssi_dbm - self.rssi_margin_db)
-        d2_near = _nominal_distance_m(f.rssi_dbm + self.rssi_margin_db)
-        # the two distance ranges must overlap once widened by the drone's movement (triangle inequality)
-        return d2_near <= d1 + moved_m and d1_near <= d2_far + moved_m
+        d1_far, d1_near = self._bounds[min(255, max(0, d.rssi_dbm + 128))]
+        d2_far, d2_near = self._bounds[min(255, max(0, f.rssi_dbm + 128))]
+        return d2_near <= d1_far + moved_m and d1_near <= d2_far + moved_m
 
     # ------------------------------------------------------------------ bookkeeping
     def _new_device(self, f: Frame, rx_enu, randomised: bool) -> Device:
