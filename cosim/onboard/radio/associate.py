@@ -21,19 +21,22 @@ frame, as it arrives, a stable device id:
 3. Among the candidates, what rules one out (Martin et al., "A study of MAC
    address randomization in mobile devices and when it fails", PoPETs 2017,
    section 5: sequence numbers and timing):
-   - silence longer than `link_window_s`;
+   - silence longer than `link_window_s` (None, the default: no limit);
    - RSSI impossible for where the drone was (given `rx_enu`): the distances
      the two readings imply on a nominal path-loss law must fit the drone's
-     own movement between them, within `rssi_margin_db`.
+     own movement between them, within `rssi_margin_db`;
    - a sequence number that does not continue the counter of a candidate whose
      counter went on at every address change so far (iOS 15, Android 10
-     phones keep counting);
-   And what ranks the rest: a sequence number that continues the candidate's
-   counter, then the most recently heard. (A rule "one phone, one address at a time" does not
-   hold: iOS 16 moves to a new address for each channel of one scan, tens of
-   ms apart, in the captures above.) Two phones of one model and OS whose
-   counters restart at each address change look alike to all of this; they
-   are told apart only by where the drone heard them.
+     phones keep counting).
+   What ranks the rest: a sequence number that continues the candidate's
+   counter, then the most recently heard. (A rule "one phone, one address at
+   a time" does not hold: iOS 16 moves to a new address for each channel of
+   one scan, tens of ms apart, in the captures above.) Two phones of one model
+   and OS whose counters restart at each address change look alike to all of
+   this; they are told apart only by where the drone heard them.
+4. An address seen with two element lists (some phones send two kinds of
+   probe) makes the devices holding them one: the one known longer absorbs
+   the other (`merged`, `resolve`); frames keep the id they were given.
 
 Memory stays bounded over hours of capture: addresses not heard for
 `address_ttl_s` are forgotten (random ones never come back), and at most
@@ -79,7 +82,7 @@ class Device:
     first_t_s: float
     last_t_s: float
     mac: str  # the address heard last
-    mac_t_s: float  # when that address was first heard
+    mac_t_s: float  # when the device moved to that address
     seq: int
     rssi_dbm: int
     rx_enu: tuple | None
