@@ -375,7 +375,7 @@ def test_search_summaries_run_on_mission_time_and_carry_the_error_when_the_truth
     mission = SimpleNamespace(   # the scan started at 1000 s of the autopilot's boot clock
         t_start_s=1000.0, t_end_search_s=1100.0, link=SimpleNamespace(vehicle_time_s=1150.0),
         planner=SimpleNamespace(estimates={mac: est}), estimate_history=[(1035.0, mac, 400.0, 180.0)],
-        first_fix_t_s={mac: 1035.0}, frames_kept={mac: 20})
+        first_fix_t_s={mac: 1035.0}, frames_kept={mac: 20}, frames_by_address={(mac, mac): 20})
     truth = [(420.0, 180.0, 0.0)]
     devices, evt = device_summaries(mission, scenario, truth)
     d = devices[0]
