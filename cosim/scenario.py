@@ -18,6 +18,7 @@ from cosim.faults import FaultSpec, parse_faults
 from cosim.geo import GeoOrigin
 from cosim.onboard.locate.bayes_planner import ACQUISITIONS, BayesParams
 from cosim.onboard.locate.radio_model import RadioModel
+from cosim.sim.radio.phones import MODELS as PHONE_MODELS
 from cosim.yamlpath import Doc, Section, load_yaml
 
 MAC_RE = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
@@ -25,6 +26,7 @@ TURBULENCE = ("none", "light", "moderate", "severe")
 PROBE_MODELS = ("paper", "android", "ios")
 MULTI = ("single", "sequential", "max")
 METHODS = ("paper", "bayes")
+IDENTITIES = ("device", "mac")
 
 
 @dataclass(frozen=True)
@@ -66,6 +68,7 @@ class ProbeSpec:
     dt_s: float = 20.0  # paper model: inter-transmission time uniform in [dt - eps, dt + eps]
     eps_s: float = 5.0
     mac_randomisation: bool = False
+    phone: str = "random"  # a phone model (cosim/sim/radio/phones.py), or drawn from the seed
 
 
 @dataclass(frozen=True)
@@ -113,6 +116,9 @@ class PlannerSpec:
     multi: str = "single"
     method: str = "paper"  # paper: the GP-EI of the paper; bayes: the Bayesian locator
     bayes: BayesParams = field(default_factory=BayesParams)
+    # device: frames grouped into devices (onboard/radio/associate.py); mac: one device per address.
+    # Default: device when a device randomises its address, else mac.
+    identity: str = "mac"
 
 
 @dataclass(frozen=True)
@@ -145,6 +151,7 @@ class Scenario:
     # The simulated ArduPlane's failsafe and fence parameters, by ArduPlane name (docs/failsafes.md);
     # what is not named keeps ArduPlane's default (every failsafe action off).
     vehicle_params: tuple[tuple[str, float], ...] = field(default=())
+    target: int = 0  # the device whose error is the run's headline (index into devices)
 
     def with_seed(self, seed: int) -> "Scenario":
         from dataclasses import replace
@@ -245,7 +252,11 @@ def _devices(doc: Doc, area: AreaSpec) -> tuple[DeviceSpec, ...]:
         model = p.choice("model", PROBE_MODELS, "paper")
         dt = p.number("dt_s", 20.0, lo=0.05, hi=600)
         eps = p.number("eps_s", min(5.0, dt), lo=0, hi=dt)
-        probe = ProbeSpec(model, dt, eps, p.flag("mac_randomisation", False))
+        phone = p.choice("phone", ("random", *PHONE_MODELS), "random")
+        if phone != "random" and model in ("ios", "android") and PHONE_MODELS[phone].os != model:
+            raise doc.error(("devices", i, "probe", "phone"), f"{phone} is an {PHONE_MODELS[phone].os} phone, "
+                                                               f"but the probe model is {model}")
+        probe = ProbeSpec(model, dt, eps, p.flag("mac_randomisation", False), phone)
         p.done()
         walk = sec.number("walk_speed_mps", 0.0, lo=0, hi=3)
         sec.done()
@@ -279,7 +290,7 @@ def _channel(doc: Doc, base: Path | None) -> ChannelSpec:
     return spec
 
 
-def _planner(doc: Doc) -> PlannerSpec:
+def _planner(doc: Doc, randomising: bool) -> PlannerSpec:
     sec = Section(doc, ("planner",))
     d = PlannerSpec()
     hp = sec.raw("hyperparams", None)
@@ -307,9 +318,27 @@ def _planner(doc: Doc) -> PlannerSpec:
         multi=sec.choice("multi", MULTI, d.multi),
         method=sec.choice("method", METHODS, d.method),
         bayes=_bayes(sec.sub("bayes")),
+        identity=sec.choice("identity", IDENTITIES, "device" if randomising else "mac"),
     )
     sec.done()
     return spec
+
+
+def _target(doc: Doc, devices: tuple[DeviceSpec, ...]) -> int:
+    """target: {device: INDEX} or {phone: MODEL} (the first device with that phone); default device 0."""
+    if doc.data.get("target") is None:
+        return 0
+    sec = Section(doc, ("target",))
+    if sec.raw("phone", None) is not None:
+        phone = sec.choice("phone", tuple(PHONE_MODELS))
+        sec.done()
+        for i, d in enumerate(devices):
+            if d.probe.phone == phone:
+                return i
+        raise doc.error(("target", "phone"), f"no device has probe.phone: {phone}")
+    index = sec.number("device", 0, lo=0, hi=len(devices) - 1, integer=True)
+    sec.done()
+    return index
 
 
 def _bayes(sec: Section) -> BayesParams:
@@ -380,7 +409,7 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     seed = top.number("seed", 0, lo=0, hi=2**32 - 1, integer=True)
     area = _area(doc)
     top.used |= {"area", "flight", "wind", "devices", "channel", "gps", "planner", "battery", "budget", "faults",
-                 "vehicle_params"}
+                 "vehicle_params", "target"}
     gps_sec = Section(doc, ("gps",))
     gps = GpsSpec(gps_sec.number("rate_hz", 5.0, lo=1, hi=20), gps_sec.number("sigma_m", 2.5, lo=0, hi=20))
     gps_sec.done()
@@ -390,11 +419,13 @@ def parse_scenario(doc: Doc, path: Path | None = None, overrides: tuple[str, ...
     bud = Section(doc, ("budget",))
     budget = BudgetSpec(bud.number("search_s", 900.0, lo=60, hi=6 * 3600))
     bud.done()
+    devices = _devices(doc, area)
     scenario = Scenario(
         name=name, path=path, seed=seed, area=area, flight=_flight(doc, area), wind=_wind(doc),
-        devices=_devices(doc, area), channel=_channel(doc, path.parent if path else None), gps=gps,
-        planner=_planner(doc), battery=battery, budget=budget, overrides=tuple(overrides), faults=parse_faults(doc),
-        vehicle_params=_vehicle_params(doc),
+        devices=devices, channel=_channel(doc, path.parent if path else None), gps=gps,
+        planner=_planner(doc, any(d.probe.mac_randomisation for d in devices)), battery=battery, budget=budget,
+        overrides=tuple(overrides), faults=parse_faults(doc), vehicle_params=_vehicle_params(doc),
+        target=_target(doc, devices),
     )
     top.done()
     if scenario.planner.multi == "single" and len(scenario.devices) > 1:

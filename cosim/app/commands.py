@@ -239,6 +239,8 @@ def search_arguments(p) -> None:
                    help="seconds to keep trying to open the link (a TCP port nobody listens on yet: start the "
                         "SITL) and then to wait for the vehicle's HEARTBEAT (default 60)")
     p.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    p.add_argument("--no-fcs-check", action="store_true",
+                   help="a pcap: or iface: sniffer keeps frames whose FCS fails (captures with rewritten addresses)")
     _signing_arg(p, "sign every command, ignore telemetry not signed with the key")
     _gcs_arg(p, "text")
     live_arguments(p)
@@ -294,7 +296,7 @@ def search_main(args) -> int:
     try:
         summary = run_search(scenario, args.connect, args.sniffer, out, args.connect_timeout, args.max_wall,
                              signing_key=key, gcs_report=args.gcs_report, heatmaps=server is not None,
-                             resume=args.resume is not None)
+                             resume=args.resume is not None, verify_fcs=not args.no_fcs_check)
     except BaseException:
         if server is not None:
             server.stop()

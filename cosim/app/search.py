@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.cosim import error_vs_time, ground_observers, mission_config
+from cosim.cosim import device_keys, error_vs_time, ground_observers, mission_config
 from cosim.exports import write_exports, write_site
 from cosim.onboard.locate.bayes_planner import BayesPlanner
 from cosim.errors import UserError
@@ -36,7 +36,7 @@ from cosim.frames import Frame
 from cosim.onboard.mavlink.link import Link
 from cosim.onboard.mission import Mission, MissionConfig
 from cosim.onboard.mission_logs import MissionLogs
-from cosim.onboard.radio.sniffer import open_source
+from cosim.onboard.radio.sniffer import fcs_hint, open_source
 from cosim.onboard.mavlink.tlog import TlogWriter
 from cosim.onboard.mavlink.transport import open_url
 from cosim.scenario import Scenario
@@ -76,14 +76,15 @@ class ReportedPositionFrames:
         return frames
 
 
-def make_frame_source(spec: str, scenario: Scenario, link: Link):
+def make_frame_source(spec: str, scenario: Scenario, link: Link, verify_fcs: bool = True):
+    """verify_fcs=False: --no-fcs-check (a pcap: or iface: source trusts every frame's FCS)."""
     kind, _, rest = spec.partition(":")
     if kind == "sim":
         return ReportedPositionFrames(scenario, link)
     if kind == "pcap":
-        return ReplayFrames(open_source(spec))
+        return ReplayFrames(open_source(spec, verify_fcs=verify_fcs))
     if kind == "iface":
-        return LiveFrames(open_source(spec, clock=lambda: link.vehicle_time_s))
+        return LiveFrames(open_source(spec, clock=lambda: link.vehicle_time_s, verify_fcs=verify_fcs))
     raise UserError(f"--sniffer {spec!r}: expected sim:SCENARIO, pcap:FILE or iface:NAME")
 
 
@@ -93,7 +94,8 @@ def search_config(scenario: Scenario) -> MissionConfig:
     return dataclasses.replace(mission_config(scenario), command_airspeed=True)
 
 
-def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tuple[list[dict], list | None]:
+def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None,
+                     owner_of_mac: dict | None = None) -> tuple[list[dict], list | None]:
     """summary.json's devices, and the first device's error_vs_time, on mission time.
 
     truth_enu: the scenario devices' true (east, north, up) m (a `sim:` sniffer), or None (unknown:
@@ -109,10 +111,11 @@ def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tu
     area_m = (scenario.area.width_m, scenario.area.height_m)
     history = [] if t0 is None else [(t - t0, mac, e, n) for t, mac, e, n in mission.estimate_history]
     devices = []
-    for spec, true in zip(scenario.devices, truth_enu):
-        est = ests.get(spec.mac)
-        fix_t = mission.first_fix_t_s.get(spec.mac)
-        evt = None if t0 is None else error_vs_time(history, spec.mac, true, area_m, t_end - t0)
+    keys = device_keys(scenario, mission, owner_of_mac or {})
+    for spec, true, key in zip(scenario.devices, truth_enu, keys):
+        est = ests.get(key)
+        fix_t = mission.first_fix_t_s.get(key)
+        evt = None if t0 is None else error_vs_time(history, key, true, area_m, t_end - t0)
         devices.append({
             "mac": spec.mac, "true_enu_m": [round(float(v), 2) for v in true],
             "estimate_enu_m": None if est is None else [round(est.east_m, 2), round(est.north_m, 2), 0.0],
@@ -120,7 +123,7 @@ def device_summaries(mission: Mission, scenario: Scenario, truth_enu=None) -> tu
             "time_to_fix_s": None if fix_t is None or t0 is None else round(fix_t - t0, 2),
             "n_measurements": 0 if est is None else est.n_measurements,
             "converged": None if est is None else est.converged,
-            "n_frames": mission.frames_kept.get(spec.mac, 0), "error_vs_time": evt})
+            "n_frames": mission.frames_kept.get(key, 0), "error_vs_time": evt})
     return devices, devices[0]["error_vs_time"] if devices else None
 
 
@@ -186,7 +189,7 @@ class ReopenableTransport:
 def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, connect_timeout_s: float = 60.0,
                max_wall_s: float | None = None, report: Callable[[str], None] | None = None,
                signing_key: bytes | None = None, gcs_report: str = "text", heatmaps: bool = False,
-               resume: bool = False) -> dict:
+               resume: bool = False, verify_fcs: bool = True) -> dict:
     """Fly the onboard mission against the vehicle at `connect`; write the run folder; return the summary.
 
     connect_timeout_s: how long to keep trying to open a TCP link nobody listens on yet,
@@ -197,6 +200,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     "marker"). heatmaps: heatmaps.jsonl for the live page.
     resume: pick up the mission a killed `cosim search` left in `out_dir` (its frames, positions,
     estimates and phase: onboard/checkpoint.py), its logs carried on rather than started afresh.
+    verify_fcs=False: a pcap: / iface: sniffer keeps frames whose FCS fails (--no-fcs-check).
     """
     say = report if report is not None else stderr_report("cosim search")
     out_dir = Path(out_dir)
@@ -209,7 +213,8 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         link.require_signing(signing_key)
     tlog = TlogWriter(out_dir / "flight.tlog", append=resume)
     link.add_hook(tlog.record)
-    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes", append=resume)
+    logs = MissionLogs(out_dir, regions=scenario.planner.method == "bayes", append=resume,
+                       device_column=scenario.planner.identity == "device")
     wall0 = time.monotonic()
     config = search_config(scenario)
     observers = ground_observers(link, config, out_dir, gcs_report, heatmaps)
@@ -217,7 +222,7 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
     wall_stopped = False
     try:
         link.wait_vehicle(connect_timeout_s)
-        frames = make_frame_source(sniffer, scenario, link)
+        frames = make_frame_source(sniffer, scenario, link, verify_fcs)
         onboard_seed = seed_streams(scenario.seed)["onboard"]
         rng = np.random.default_rng(onboard_seed.spawn(1)[0] if resume else onboard_seed)
         mission = Mission(link, frames, config, logs, rng, report=say, observers=observers,
@@ -240,11 +245,16 @@ def run_search(scenario: Scenario, connect: str, sniffer: str, out_dir: Path, co
         transport.close()
         for o in observers:
             getattr(o, "close", lambda: None)()
+    stats = getattr(getattr(frames, "source", None), "stats", None)
+    hint = None if stats is None else fcs_hint(stats)
+    if hint is not None:
+        say(f"{sniffer}: {hint}")
     truth = None
     if sniffer.startswith("sim:") and isinstance(frames, ReportedPositionFrames):
         truth = [tuple(float(v) for v in np.asarray(em.position_at(np.array([0.0]))).reshape(-1)[:3])
                  for em in frames.emitters]
-    devices, evt = device_summaries(mission, scenario, truth)
+    devices, evt = device_summaries(mission, scenario, truth,
+                                    frames.sniffer.owner_of_mac if truth is not None else None)
     summary = {
         "scenario": scenario.name, "connect": connect, "sniffer": sniffer, "vehicle": link.flavour,
         "sim_time_s": round(link.vehicle_time_s, 3), "wall_time_s": round(time.monotonic() - wall0, 3),
