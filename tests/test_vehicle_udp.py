@@ -198,6 +198,11 @@ def test_onboard_link_over_tcp_with_the_blocking_helpers():
         assert link.wait(link.get_param("WP_LOITER_RAD")).accepted
         link.wait(link.home_request)
         assert link.home is not None
+        # The ACK leaves before the autopilot's next step applies the command: on a loaded machine
+        # that step can come after the last reply, so wait for it rather than race it.
+        deadline = time.monotonic() + GUARD_WALL_S
+        while np.hypot(*np.subtract(mv.autopilot.target_en, (400.0, 400.0))) > 0.1 and time.monotonic() < deadline:
+            time.sleep(0.01)
     finally:
         link.close()
         stop.set()
