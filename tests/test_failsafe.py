@@ -206,10 +206,15 @@ def test_battery_low_by_capacity_warns_then_critical_by_voltage_flies_home(clien
     assert c.heartbeat().custom_mode == MODE_GUIDED                # BATT_FS_LOW_ACT 0: warn only
     s = c.sys_status()
     assert not s.onboard_control_sensors_health & bit
-    c.in_vehicle(lambda: c.mv.set_battery_sag(2.0))                # a failing cell: ~12.4 V -> ~10.4 V
-    t_sag = c.t_s
+    sagged_at = []
+    # a failing cell, ~12.4 V -> ~10.4 V; its time read in the vehicle's thread, as the client's
+    # latest message can trail the vehicle by more than the window below on a loaded machine
+    c.in_vehicle(lambda: (c.mv.set_battery_sag(2.0), sagged_at.append(c.vehicle.t_s)))
+    t_sag = sagged_at[0]
     t_crit = c.wait_text("Battery 1 is critical", 10.0)
-    assert t_crit is not None and 3.0 <= t_crit - t_sag <= 4.5    # held BATT_LOW_TIMER
+    # held BATT_LOW_TIMER (3.117 s in tools/bench_failsafe.py); STATUSTEXT has no time of its own, so
+    # t_crit is the latest stamped message before it, up to one telemetry period early
+    assert t_crit is not None and 2.5 <= t_crit - t_sag <= 4.5
     hb = c.wait_mode(MODE_RTL, 2.0)
     assert hb is not None and hb.system_status == M.MAV_STATE_CRITICAL
 
