@@ -169,10 +169,12 @@ def geojson(ans: RunAnswer) -> dict:
 
 
 # ---------------------------------------------------------------------- KML
-def kml(ans: RunAnswer, track) -> bytes:
-    """KML 2.2: the flight track (absolute altitude), each estimate and each 90 % region."""
-    ET.register_namespace("", KML_NS)
-    q = lambda tag: f"{{{KML_NS}}}{tag}"  # noqa: E731
+def _builder(ns: str):
+    """The qualified-name function and the SubElement helper of one XML namespace (the default one)."""
+    ET.register_namespace("", ns)
+
+    def q(tag: str) -> str:
+        return f"{{{ns}}}{tag}"
 
     def sub(parent, tag, text=None, **attrs):
         el = ET.SubElement(parent, q(tag), attrs)
@@ -180,6 +182,12 @@ def kml(ans: RunAnswer, track) -> bytes:
             el.text = text
         return el
 
+    return q, sub
+
+
+def kml(ans: RunAnswer, track) -> bytes:
+    """KML 2.2: the flight track (absolute altitude), each estimate and each 90 % region."""
+    q, sub = _builder(KML_NS)
     root = ET.Element(q("kml"))
     doc = sub(root, "Document")
     sub(doc, "name", "cosim mission")
@@ -228,14 +236,7 @@ def kml(ans: RunAnswer, track) -> bytes:
 # ---------------------------------------------------------------------- GPX
 def gpx(ans: RunAnswer, track) -> bytes:
     """GPX 1.1: a waypoint per estimate, a route around each 90 % region, the track."""
-    ET.register_namespace("", GPX_NS)
-    q = lambda tag: f"{{{GPX_NS}}}{tag}"  # noqa: E731
-
-    def sub(parent, tag, text=None, **attrs):
-        el = ET.SubElement(parent, q(tag), attrs)
-        if text is not None:
-            el.text = text
-        return el
+    q, sub = _builder(GPX_NS)
 
     def deg(v: float) -> str:
         return f"{v:.{DECIMALS}f}"

@@ -105,7 +105,6 @@ class Sitl:
 
     def upload(self, items, mission_type) -> int:
         """items: (frame, command, p1, lat_deg, lon_deg, z); MISSION_ACK type."""
-        M = self.M
         self.conn.mav.mission_count_send(1, 1, len(items), mission_type)
         while True:
             m = self.pump(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")

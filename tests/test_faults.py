@@ -4,7 +4,6 @@ Injectors are tested on real MAVLink bytes and the real simulated vehicle; the
 closed-loop runs are short (the small scenario), with fixed seeds.
 """
 
-import csv
 import math
 
 import numpy as np
@@ -12,13 +11,11 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.app.cli import main as cli_main
-from cosim.cosim import run_mission
 from cosim.errors import UserError
 from cosim.faults import FAULT_KINDS
 from cosim.frames import Frame
-from cosim.onboard.link_watch import LinkWatch
 from cosim.onboard.mavlink.transport import memory_pipe
-from cosim.onboard.position_trust import PositionTrust, frame_problem
+from cosim.onboard.position_trust import frame_problem
 from cosim.scenario import load_scenario
 from cosim.sim.faults.link import REORDER_HOLD_S, faulty_pipe
 from cosim.sim.faults.log import FaultLog

@@ -4,7 +4,6 @@ autopilot's own failsafe, and its own process killed mid-mission (fixed seeds, t
 """
 
 import csv
-import math
 
 import numpy as np
 import pytest

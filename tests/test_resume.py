@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 
 from tests.test_cosim import SMALL
 from tests.test_search import free_udp_port

@@ -50,7 +50,7 @@ from cosim.onboard.locate.area import Area
 from cosim.onboard.locate.bayes import DevicePosterior, Grid, PosteriorView
 from cosim.onboard.locate.information import (POINTS, circle_points, expected_distance_reduction, expected_information,
                                               expected_variance_reduction, expected_wait, heard_fraction,
-                                              pairwise_distances, predicted_power)
+                                              mean_distance, pairwise_distances, predicted_power)
 from cosim.onboard.locate.planner import Decision, Estimate, Planner, PlannerParams
 from cosim.onboard.locate.radio_model import RadioModel
 from cosim.onboard.locate.rhythm import ProbeRhythm
@@ -353,10 +353,9 @@ class BayesPlanner(Planner):
             if kind == "information":
                 gain += expected_information(d, w)
             elif kind == "distance":
-                m0 = w @ pts
-                spread = float(w @ np.hypot(pts[:, 0] - m0[0], pts[:, 1] - m0[1]))
                 # Several devices: relative to each one's spread, as for the variance below.
-                gain += expected_distance_reduction(d, w, pts) / (max(spread, 1.0) if len(active) > 1 else 1.0)
+                spread = max(mean_distance(w, pts), 1.0) if len(active) > 1 else 1.0
+                gain += expected_distance_reduction(d, w, pts) / spread
             elif len(active) == 1:
                 gain += expected_variance_reduction(d, w, pts)
             else:

@@ -112,8 +112,7 @@ def expected_variance_reduction(d: np.ndarray, weights: np.ndarray, particles: n
     After the outcome particle i would produce, particle j keeps weight w_j exp(-D_ij) (the same
     pairwise reading of the posterior as the bound above); the expected posterior variance is
     that reweighted spread, averaged over i."""
-    k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
-    k /= k.sum(axis=2, keepdims=True)
+    k = _reweighted(d, weights)
     sq = (particles**2).sum(axis=1)
     mean = k @ particles  # (C, M, 2)
     var_after = k @ sq - (mean**2).sum(axis=2)  # (C, M)
@@ -129,12 +128,22 @@ def expected_distance_reduction(d: np.ndarray, weights: np.ndarray, particles: n
     a ground team walks from the estimate. The variance squares far places of little weight and
     chases them; the information is blind to the size of a single blob; the mean distance is
     neither."""
-    k = np.exp(-d) * weights[None, None, :]  # (C, M, M)
-    k /= k.sum(axis=2, keepdims=True)
+    k = _reweighted(d, weights)
     mean = k @ particles  # (C, M, 2)
     dist = np.hypot(particles[None, None, :, 0] - mean[:, :, None, 0],
                     particles[None, None, :, 1] - mean[:, :, None, 1])  # (C, M, M)
     after = np.einsum("cij,cij->ci", k, dist) @ weights
+    return np.maximum(mean_distance(weights, particles) - after, 0.0)
+
+
+def mean_distance(weights: np.ndarray, particles: np.ndarray) -> float:
+    """The posterior's mean distance (m) to its weighted mean."""
     m0 = weights @ particles
-    now = float(weights @ np.hypot(particles[:, 0] - m0[0], particles[:, 1] - m0[1]))
-    return np.maximum(now - after, 0.0)
+    return float(weights @ np.hypot(particles[:, 0] - m0[0], particles[:, 1] - m0[1]))
+
+
+def _reweighted(d: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(C, M, M): the weights particle j keeps after the outcome particle i would produce,
+    w_j exp(-D_ij) normalised over j (the pairwise reading of the posterior of the bound above)."""
+    k = np.exp(-d) * weights[None, None, :]
+    return k / k.sum(axis=2, keepdims=True)
