@@ -86,6 +86,7 @@ class Device:
     seq: int
     rssi_dbm: int
     rx_enu: tuple | None
+    range_m: tuple = (math.inf, 0.0)  # (farthest, nearest) distance the last reading allows, margin included
     frames: int = 0
     addresses: int = 1
     keys: set = field(default_factory=set)
@@ -106,8 +107,8 @@ class Associator:
         self.trust_global = trust_global
         self.rssi_margin_db = rssi_margin_db
         # (farthest, nearest) nominal distance of each whole-dBm reading -128..127, margin included
-        self._bounds = [(_nominal_distance_m(r - rssi_margin_db), _nominal_distance_m(r + rssi_margin_db))
-                        for r in range(-128, 128)]
+        self._ranges = {r: (_nominal_distance_m(r - rssi_margin_db), _nominal_distance_m(r + rssi_margin_db))
+                        for r in range(-128, 128)}
         self.devices: dict[str, Device] = {}
         self._by_mac: dict[str, tuple[Device, float]] = {}
         self._by_key: dict[int, list[Device]] = {}
@@ -149,6 +150,8 @@ class Associator:
         d.frames += 1
         if f.t_s > d.last_t_s:
             d.last_t_s = f.t_s
+        if f.rssi_dbm != d.rssi_dbm:
+            d.range_m = self._range(f.rssi_dbm)
         d.mac, d.seq, d.rssi_dbm = f.mac, f.seq, f.rssi_dbm
         if rx_enu is not None:
             d.rx_enu = rx_enu
@@ -201,6 +204,7 @@ class Associator:
         if gone.last_t_s > into.last_t_s:
             into.last_t_s, into.mac, into.mac_t_s = gone.last_t_s, gone.mac, gone.mac_t_s
             into.seq, into.rssi_dbm, into.rx_enu = gone.seq, gone.rssi_dbm, gone.rx_enu or into.rx_enu
+            into.range_m = gone.range_m
         for mac, (dd, t) in list(self._by_mac.items()):
             if dd is gone:
                 self._by_mac[mac] = (into, t)
@@ -230,12 +234,20 @@ class Associator:
 
     def _link(self, f: Frame, rx_enu) -> Device | None:
         best, best_rank = None, None
+        window = self.link_window_s
+        if rx_enu is not None:
+            f_far, f_near = self._range(f.rssi_dbm)
         for d in self._candidates(f):
-            dt = f.t_s - d.last_t_s
-            if self.link_window_s is not None and dt > self.link_window_s:
+            if window is not None and f.t_s - d.last_t_s > window:
                 continue
-            if rx_enu is not None and d.rx_enu is not None and not self._rssi_plausible(d, f, rx_enu):
-                continue
+            if rx_enu is not None and d.rx_enu is not None:
+                # Could one phone give both readings, the drone having moved from d.rx_enu to rx_enu?
+                # Each reading's distance range must reach the other's once widened by the drone's
+                # movement (triangle inequality).
+                moved = math.dist(d.rx_enu, rx_enu)
+                d_far, d_near = d.range_m
+                if f_near > d_far + moved or d_near > f_far + moved:
+                    continue
             continues = (f.seq - d.seq) % SEQ_MOD <= SEQ_CONTINUES
             if not continues and d.seq_continued >= PROVEN_CONTINUES and d.seq_continued == d.addresses - 1:
                 continue  # its counter went on at every change so far: a jump is another phone
@@ -246,15 +258,11 @@ class Associator:
             best.seq_continued += 1
         return best
 
-    def _rssi_plausible(self, d: Device, f: Frame, rx_enu) -> bool:
-        """Could one phone give both readings, the drone having moved from d.rx_enu to rx_enu?
-
-        Each reading, widened by rssi_margin_db both ways, bounds the phone's distance on the nominal
-        law; the two ranges must overlap once widened by the drone's movement (triangle inequality)."""
-        moved_m = math.dist(d.rx_enu, rx_enu)
-        d1_far, d1_near = self._bounds[min(255, max(0, d.rssi_dbm + 128))]
-        d2_far, d2_near = self._bounds[min(255, max(0, f.rssi_dbm + 128))]
-        return d2_near <= d1_far + moved_m and d1_near <= d2_far + moved_m
+    def _range(self, rssi_dbm: int) -> tuple[float, float]:
+        """(farthest, nearest) distance of a phone heard at rssi_dbm, on the nominal law widened by
+        rssi_margin_db both ways."""
+        r = self._ranges.get(rssi_dbm)
+        return r if r is not None else self._ranges[min(127, max(-128, int(rssi_dbm)))]
 
     # ------------------------------------------------------------------ bookkeeping
     def _new_device(self, f: Frame, rx_enu, randomised: bool) -> Device:
@@ -263,7 +271,8 @@ class Associator:
             dev_id = f"dev{self._n_new:04d}"
         else:
             dev_id = f.mac
-        d = Device(dev_id, randomised, f.t_s, f.t_s, f.mac, f.t_s, f.seq, f.rssi_dbm, rx_enu, frames=0)
+        d = Device(dev_id, randomised, f.t_s, f.t_s, f.mac, f.t_s, f.seq, f.rssi_dbm, rx_enu,
+                   self._range(f.rssi_dbm), frames=0)
         self.devices[dev_id] = d
         if len(self.devices) > self.max_devices:
             self._forget(min(self.devices.values(), key=lambda x: x.last_t_s))
