@@ -163,6 +163,20 @@ def test_an_rssi_the_drone_could_not_have_heard_from_that_phone_starts_another_d
     assert near in (d, far)
 
 
+def test_the_rssi_rule_weighs_the_latest_reading_against_the_drones_movement():
+    ies = MODELS["iphone-11"].ies
+    a = Associator()
+    d = a.assign(Frame(0.0, "02:00:00:00:00:01", -89, 1, 6, ies), rx_enu=(0.0, 0.0, 80.0))
+    # the same address, now loud: the phone is within ~40 m of (0, 0) (nominal law, 15 dB margin)
+    assert a.assign(Frame(2.0, "02:00:00:00:00:01", -45, 2, 6, ies), rx_enu=(0.0, 0.0, 80.0)) == d
+    # 10 m on, -89 dBm would put it beyond ~170 m: another phone, on the latest reading, not the first
+    assert a.assign(Frame(4.0, "02:00:00:00:00:02", -89, 900, 6, ies), rx_enu=(10.0, 0.0, 80.0)) != d
+    b = Associator()
+    d = b.assign(Frame(0.0, "02:00:00:00:00:03", -45, 1, 6, ies), rx_enu=(0.0, 0.0, 80.0))
+    # 300 m on, the same reading fits: 40 m + 300 m of flight reach past 170 m
+    assert b.assign(Frame(20.0, "02:00:00:00:00:04", -89, 900, 6, ies), rx_enu=(300.0, 0.0, 80.0)) == d
+
+
 def test_an_address_with_two_element_lists_merges_the_devices_it_bridges():
     a = Associator()
     x, y = MODELS["find-x3"].ies, MODELS["galaxy-s21"].ies
@@ -227,3 +241,21 @@ def test_the_phone_fixture_reads_back_wps_uuid_directed_ssid_and_he():
     assert r.error is None and len(r.frames) == 5 and r.stats.skipped == {}
     assert sum(bool(f.ies.wps_uuid) for f in r.frames) == 1 and r.frames[-1].ies.ssids == (b"home-net",)
     assert any(65315 in f.ies.ids and f.ies.he_cap for f in r.frames)
+
+
+def test_the_rssi_oracle_floor_counts_what_levels_cannot_tell_apart():
+    from tools.associate_captures import rssi_oracle_floor
+
+    rng = np.random.default_rng(3)
+    ies = MODELS["iphone-11"].ies
+
+    def phone(tag, level, n=200):
+        return [Frame(float(i), f"0{tag}:00:00:00:{i // 256:02x}:{i % 256:02x}", int(level + rng.normal(0, 3)), i, 6, ies)
+                for i in range(n)]
+
+    apart = rssi_oracle_floor({"a": phone(2, -40), "b": phone(6, -80)})
+    assert apart == {"same_fingerprint": [["a", "b"]], "oracle_misplaced_frames": 0}
+    alike = rssi_oracle_floor({"a": phone(2, -60), "b": phone(6, -60)})
+    assert 100 < alike["oracle_misplaced_frames"] < 300  # a coin toss per frame: about half of 400
+    other = rssi_oracle_floor({"a": phone(2, -60), "b": [Frame(0.0, "06:00:00:00:00:01", -60, 1, 6, MODELS["galaxy-s21"].ies)]})
+    assert other == {"same_fingerprint": [], "oracle_misplaced_frames": 0}
