@@ -244,6 +244,10 @@ def test_the_phone_fixture_reads_back_wps_uuid_directed_ssid_and_he():
 
 
 def test_the_rssi_oracle_floor_counts_what_levels_cannot_tell_apart():
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tools/ is not installed
     from tools.associate_captures import rssi_oracle_floor
 
     rng = np.random.default_rng(3)
