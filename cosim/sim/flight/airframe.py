@@ -376,6 +376,32 @@ class Airframe:
             self._write_gust(gust.ned_mps(t_rel + i * self.DT_S))
             run()
 
+    # For a caller's hot loop (Vehicle._run_ticks) that inlines step() and _write_controls():
+    # valid until the next reset(), which loads a fresh executive.
+    def steps_plain(self) -> bool:
+        """True when step() only runs the executive (no gust to write at each step)."""
+        return self._gust is None
+
+    @property
+    def run_one(self):
+        """The executive's run(): one 1/120 s step with what was written."""
+        return self._run
+
+    @property
+    def control_setters(self):
+        """(aileron, elevator, throttle) command setters, JSBSim's conventions (see _write_controls)."""
+        return self._set_ail, self._set_elev, self._set_thr
+
+    @property
+    def supply_voltage_v(self) -> float:
+        """The supply the motor sees at full duty (set_supply_voltage, floored at 0)."""
+        return self._supply_v
+
+    def controls_written(self, controls: Controls, duty: float) -> None:
+        """What a hot loop wrote last, as _write_controls records it (duty: the saturated throttle)."""
+        self._controls = controls
+        self._duty = duty
+
     @property
     def ecef_to_en_coefficients(self) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         """(x0, R) of `ecef_to_en` for JSBSim's lowered datum: east, north = R (ecef - x0);

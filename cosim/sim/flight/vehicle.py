@@ -60,15 +60,16 @@ class _NavReader:
         missing = [n for n, node in zip(_NAV_PROPERTIES, nodes) if node is None]
         if missing:
             raise UserError(f"aircraft {airframe.model!r}: JSBSim has no property {', '.join(missing)}")
-        self._getters = tuple(node.get_double_value for node in nodes)
-        self._x0, self._r = airframe.ecef_to_en_coefficients  # the airframe's own ENU conversion
+        self.getters = tuple(node.get_double_value for node in nodes)  # in _NAV_PROPERTIES order
+        self.ecef_to_en = airframe.ecef_to_en_coefficients  # the airframe's own ENU conversion
+        self._x0, self._r = self.ecef_to_en
 
     def read(self, supply_v: float) -> tuple:
         """(east, north, up, vel_e, vel_n, climb, yaw, roll, pitch, p, q, airspeed, accel_x, current_a).
 
         SI units; current_a is what the ESC draws from a supply of supply_v volts.
         """
-        (ex, ey, ez, h_ft, vn, ve, vd, phi, theta, psi, p, q, vt, fx, m_slug, i_w, thr) = [g() for g in self._getters]
+        (ex, ey, ez, h_ft, vn, ve, vd, phi, theta, psi, p, q, vt, fx, m_slug, i_w, thr) = [g() for g in self.getters]
         x0, y0, z0 = self._x0
         dx, dy, dz = ex * FT_M - x0, ey * FT_M - y0, ez * FT_M - z0
         r00, r01, r02, r10, r11, r12 = self._r
@@ -195,7 +196,74 @@ class Vehicle:
         return self._nav_error
 
     def _run_ticks(self, ticks: int) -> None:
-        """`ticks` x (2 airframe steps + _tick), with everything looked up once (the hot loop)."""
+        """`ticks` x (2 airframe steps + _tick), with everything looked up once (the hot loop).
+
+        The airframe's step and control write and the nav read are inlined here (the same
+        expressions, so the same numbers): at 60 Hz their call frames and the read's
+        temporary list cost about a tenth of a closed-loop run. A gust on the way goes
+        through Airframe.step, which times it."""
+        airframe = self.airframe
+        if not airframe.steps_plain():
+            self._run_ticks_stepped(ticks)
+            return
+        run = airframe.run_one
+        set_ail, set_elev, set_thr = airframe.control_setters
+        (get_ex, get_ey, get_ez, get_h, get_vn, get_ve, get_vd, get_phi, get_theta, get_psi, get_p, get_q, get_vt,
+         get_fx, get_m, get_iw, get_thr) = self._nav.getters
+        (x0, y0, z0), (r00, r01, r02, r10, r11, r12) = self._nav.ecef_to_en
+        battery = self.battery
+        battery_step = battery.step
+        update = self.autopilot.update_values
+        dt = self._dt_ap_s
+        supply = self._supply_v
+        af_supply = airframe.supply_voltage_v
+        de, dn = self._nav_error
+        off_truth = de != 0.0 or dn != 0.0   # rare (a fault): the autopilot navigates off the truth
+        controls = self.controls
+        two_pi = 2.0 * math.pi
+        for _ in range(ticks):
+            # Airframe._write_controls: saturate; a NaN command (x != x) is held neutral / idle.
+            roll, pitch, duty = controls
+            roll = min(1.0, max(-1.0, roll)) if roll == roll else 0.0
+            pitch = min(1.0, max(-1.0, pitch)) if pitch == pitch else 0.0
+            duty = min(1.0, max(0.0, duty)) if duty == duty else 0.0
+            set_ail(roll)
+            set_elev(-pitch)
+            set_thr(duty * af_supply / MOTOR_MAX_VOLTS)
+            written = controls
+            run()
+            run()
+            # _NavReader.read
+            dx, dy, dz = get_ex() * FT_M - x0, get_ey() * FT_M - y0, get_ez() * FT_M - z0
+            up = get_h() * FT_M
+            vn, ve, vd = get_vn(), get_ve(), get_vd()
+            phi, theta, psi = get_phi(), get_theta(), get_psi()
+            p, q, vt = get_p(), get_q(), get_vt()
+            accel_x = get_fx() * LBF_N / (get_m() * SLUG_KG)
+            i_w, thr = get_iw(), get_thr()
+            current_a = thr * MOTOR_MAX_VOLTS * i_w / supply if supply > 0.0 else 0.0
+            east, north = r00 * dx + r01 * dy + r02 * dz, r10 * dx + r11 * dy + r12 * dz
+            vel_e, vel_n, climb, yaw, airspeed = ve * FT_M, vn * FT_M, -vd * FT_M, psi % two_pi, vt * FT_M
+            battery_step(current_a, dt)
+            volts = battery.voltage_v
+            if abs(volts - supply) > SUPPLY_DEADBAND_V:
+                airframe.set_supply_voltage(volts)
+                supply = volts
+                af_supply = airframe.supply_voltage_v
+            if off_truth:
+                controls = update(east + de, north + dn, up, vel_e, vel_n, climb, yaw, phi, theta, p, q, airspeed,
+                                  accel_x, dt)
+            else:
+                controls = update(east, north, up, vel_e, vel_n, climb, yaw, phi, theta, p, q, airspeed, accel_x, dt)
+        airframe.controls_written(written, duty)
+        self._supply_v = supply
+        self.controls = controls
+        self._steps += ticks * AUTOPILOT_DIVIDER
+        self._nav_last = (east, north, up, vel_e, vel_n, climb, yaw, phi, theta, p, q, airspeed, accel_x, current_a)
+        self._nav_steps = self._steps
+
+    def _run_ticks_stepped(self, ticks: int) -> None:
+        """_run_ticks through Airframe.step (a gust is due: it writes the gust at every step)."""
         airframe_step = self.airframe.step
         read = self._nav.read
         battery = self.battery
@@ -204,7 +272,7 @@ class Vehicle:
         dt = self._dt_ap_s
         supply = self._supply_v
         controls = self.controls
-        if self._nav_error != (0.0, 0.0):   # rare (a fault): keep the hot loop below untouched
+        if self._nav_error != (0.0, 0.0):
             estimated = self._as_estimated
             update_plain = update
             update = lambda *values: update_plain(*estimated(values), values[-1])

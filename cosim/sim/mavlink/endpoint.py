@@ -247,8 +247,8 @@ class MavlinkVehicle:
         self.failsafes.set_zones(zones)
 
     def _run_failsafes(self, t_s: float) -> None:
-        if not self.failsafes.due(t_s):
-            return
+        if not self.failsafes.due(t_s) or self.failsafes.pass_quietly(t_s):
+            return  # not due, or every failsafe off and none active (the default): nothing to check
         lost_s = self.failsafes.gps_lost_s
         if lost_s is not None:
             dr = dead_reckoning_error_m(t_s - lost_s, DEAD_RECKONING_DRIFT_EN_MPS)

@@ -86,6 +86,8 @@ class Failsafes:
         self._fence_mode: Mode | None = None   # the mode a fence action switched to
         self._alt_min_armed = False
         self.events: list[tuple[float, str]] = []   # (t_s, STATUSTEXT) of every failsafe event
+        self._off_version: int | None = None   # the params.version _all_off was derived from
+        self._all_off = False
 
     # ------------------------------------------------------------ inputs
     def heard_heartbeat(self, t_s: float) -> None:
@@ -150,6 +152,27 @@ class Failsafes:
     def due(self, t_s: float) -> bool:
         """A check is due at t_s (CHECK_RATE_HZ)."""
         return t_s + _EPS_S >= self._next_check_s
+
+    def pass_quietly(self, t_s: float) -> bool:
+        """If a check is due and every check would do nothing (no failsafe set, none active,
+        no GPS loss), count it as run and return True: the caller need not work out the
+        position for update(). The checks keep their CHECK_RATE_HZ grid either way."""
+        if not self.due(t_s):
+            return False
+        version = getattr(self.params, "version", None)
+        if version is None:
+            return False
+        if version != self._off_version:
+            p = self.params
+            self._all_off = (not p["FS_GCS_ENABL"] and not p["FENCE_ENABLE"]
+                             and all(p[k] <= 0 for k in ("BATT_LOW_VOLT", "BATT_LOW_MAH", "BATT_CRT_VOLT",
+                                                         "BATT_CRT_MAH")))
+            self._off_version = version
+        if not (self._all_off and self._gcs == _NONE and self._low_v_since is None and self._crit_v_since is None
+                and self._gps_lost_s is None and not self.fence_breaches and self._fence_mode is None):
+            return False
+        self._next_check_s = t_s + 1.0 / CHECK_RATE_HZ
+        return True
 
     def update(self, t_s: float, east_m: float, north_m: float, up_above_home_m: float) -> None:
         """Run the checks due at t_s; (east, north, up) is the autopilot's own position estimate."""

@@ -57,6 +57,7 @@ class FailsafeParams:
 
     def __init__(self, **overrides: float):
         self._values = {name: float(spec[0]) for name, spec in FAILSAFE_PARAMS.items()}
+        self.version = 0  # counts the values set: a reader may cache what it derived from them
         for name, value in overrides.items():
             self.set(name, value)
 
@@ -97,6 +98,7 @@ class FailsafeParams:
         if kind == _RANGE and not allowed[0] <= v <= allowed[1]:
             raise UserError(f"{name} = {v:g} outside {allowed[0]:g}..{allowed[1]:g}")
         self._values[name] = v
+        self.version += 1
         return v
 
     def items(self) -> list[tuple[str, float]]:
