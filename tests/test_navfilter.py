@@ -110,3 +110,27 @@ def test_filtering_when_asked_equals_filtering_every_fix():
     for t in (0.1, 17.3, 59.9):
         assert np.array_equal(lazy.position_at(t), eager.position_at(t))
     assert np.array_equal(lazy.smooth(), eager.smooth())
+
+
+def test_steady_state_steps_give_filterpys_full_steps_to_the_bit():
+    # Once the covariance has settled (it depends on the fix spacing only), NavFilter steps
+    # the state with a kept gain: the states and covariances must be exactly those of
+    # filterpy's full predict / update on every fix, through a change of rate and back.
+    from filterpy import kalman
+
+    rng = np.random.default_rng(5)
+    t_fix = np.concatenate([np.arange(0.0, 200.0, 0.2), np.arange(200.0, 260.0, 0.25), np.arange(260.0, 400.0, 0.2)])
+    p_fix, v_fix = _track(t_fix)
+    z = np.hstack([p_fix + 2.5 * rng.standard_normal(p_fix.shape), v_fix + 0.3 * rng.standard_normal(v_fix.shape)])
+    nf = NavFilter(pos_sigma_m=2.5, vel_sigma_mps=0.3)
+    for t, zk in zip(t_fix, z):
+        nf.add_fix(t, zk[:3], zk[3:])
+    assert nf.n_fixes == len(t_fix)
+    assert nf._steady  # the kept-gain steps were taken
+    x, P = z[0].copy(), nf.kf.R.copy()
+    for k in range(1, len(t_fix)):
+        dt = t_fix[k] - t_fix[k - 1]
+        F, Q = nf._fq_cache[round(dt, 6)]
+        x, P = kalman.predict(x, P, F, Q)
+        x, P = kalman.update(x, P, z[k], nf.kf.R, nf.kf.H)
+        assert np.array_equal(x, nf._xs[k]) and np.array_equal(P, nf._ps[k]), k

@@ -60,6 +60,8 @@ class NavFilter:
         self._qs: list[np.ndarray] = []  # process noise into each fix
         self._smoothed: np.ndarray | None = None  # cache (k,6), invalidated by add_fix
         self._fq_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # fixes come at a steady rate
+        self._steady: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # (dt, prior P) -> (gain, posterior P)
+        self._priors_seen: set[tuple] = set()  # (dt, prior P) met once
         self._pending: list[tuple[float, np.ndarray]] = []  # accepted, not filtered yet
         self._t_last: float | None = None  # the latest accepted fix
 
@@ -118,8 +120,29 @@ class NavFilter:
             F, Q = fq
             # filterpy's functional predict/update: the same equations as KalmanFilter's
             # methods without their per-call bookkeeping (a fix arrives 5 times a second).
-            x, P = kalman.predict(self.kf.x, self.kf.P, F, Q)  # x = F x;  P = F P F^T + Q
-            x, P = kalman.update(x, P, z, self.kf.R, self.kf.H)  # y = z - H x;  K = P H^T S^-1;  x = x + K y
+            # The covariance does not depend on the fixes, only on their spacing: at a steady
+            # rate it settles, to the last bit, within a few hundred fixes. From the second time
+            # a (spacing, prior covariance) comes round, its gain and posterior covariance are
+            # the ones filterpy gave, and only the state is stepped, by filterpy's steady-state
+            # predict / update (the same state equations): about four times cheaper.
+            prior = (key, self.kf.P.tobytes())
+            steady = self._steady.get(prior)
+            if steady is not None:
+                K, P = steady
+                x = kalman.predict_steadystate(self.kf.x, F)  # x = F x
+                x = kalman.update_steadystate(x, z, K, self.kf.H)  # x = x + K (z - H x)
+            else:
+                x, P = kalman.predict(self.kf.x, self.kf.P, F, Q)  # x = F x;  P = F P F^T + Q
+                if prior in self._priors_seen:  # back to the bit: keep the gain for the next time
+                    x, P, _, K, _, _ = kalman.update(x, P, z, self.kf.R, self.kf.H, return_all=True)
+                    if len(self._steady) > 64:
+                        self._steady.clear()
+                    self._steady[prior] = (K, P)
+                else:
+                    if len(self._priors_seen) > 4096:
+                        self._priors_seen.clear()
+                    self._priors_seen.add(prior)
+                    x, P = kalman.update(x, P, z, self.kf.R, self.kf.H)  # K = P H^T S^-1;  x = x + K (z - H x)
             self.kf.x, self.kf.P = x, P
         self._t.append(t_s)
         self._xs.append(self.kf.x.copy())
