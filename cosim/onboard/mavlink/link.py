@@ -118,6 +118,7 @@ from cosim.errors import UserError
 from cosim.onboard.mavlink import telemetry as tm
 from cosim.signing import enable_signing
 from cosim.onboard.mavlink.fence_download import FENCE, FenceDownload
+from cosim.onboard.mavlink.framing import parse_packets
 from cosim.onboard.mavlink.pending import MissionUpload, PendingCommand, PendingMission, PendingParam
 
 ONBOARD_SYSID = 1
@@ -316,7 +317,7 @@ class Link:
             self._signing.advance()
         data = self.transport.read()
         if data:
-            for msg in self._mav.parse_buffer(data) or ():
+            for msg in parse_packets(self._mav, data):
                 if msg.get_type() == "BAD_DATA" or (self._signing is not None and self._signing.unverifiable(msg)):
                     continue
                 self._handle(msg, now_s, events)
