@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from cosim.errors import UserError
 from cosim.exports import write_exports, write_site
@@ -57,6 +58,15 @@ class WorldFrames:
             return []
         self._next_s = t_s + HEAR_PERIOD_S
         return self.world.hear(t_s)
+
+
+def one_blas_thread():
+    """A context in which numpy's and scipy's BLAS run on one thread: a mission's matrices are
+    small (the GP's are at most a few hundred wide), and a pool thread costs more than it gives:
+    OpenBLAS's helpers spin between calls, so a mission takes two cores, and on a busy machine
+    the loop waits for a helper to be scheduled (paper-single: 3.1 s against 5.5-6.1 s with a
+    neighbour on the other core, docs/benchmarks.md). The numbers are the same."""
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def planner_params(scenario: Scenario) -> PlannerParams:
@@ -161,23 +171,24 @@ def run_mission(scenario: Scenario, out_dir: Path, full_logs: bool = True, plots
     limit_s = time_limit_s(scenario)
     mav = world.mav
     try:
-        while not mission.finished and vehicle.t_s < limit_s:
-            vehicle.step(AIRFRAME_STEPS_PER_TICK)
-            world.record_position()
-            event = None if faulted is None else faulted.tick(vehicle.t_s)
-            if event == "kill":  # as kill -9: what the process held in memory is gone, its logs are on disk
-                faulted.retire(link, mission)
-                logs.close()
-                for o in observers:
-                    getattr(o, "close", lambda: None)()
-                mav.attach(None)
-            elif event == "start":
-                link, logs, mission = onboard(faulted.onboard_rng(), True)
-            mav.tick()
-            if faulted is None or faulted.onboard_up:
-                mission.tick()
-            if pace is not None and (ahead_s := vehicle.t_s / pace - (time.perf_counter() - wall0)) > 0:
-                time.sleep(ahead_s)
+        with one_blas_thread():
+            while not mission.finished and vehicle.t_s < limit_s:
+                vehicle.step(AIRFRAME_STEPS_PER_TICK)
+                world.record_position()
+                event = None if faulted is None else faulted.tick(vehicle.t_s)
+                if event == "kill":  # as kill -9: what the process held in memory is gone, its logs are on disk
+                    faulted.retire(link, mission)
+                    logs.close()
+                    for o in observers:
+                        getattr(o, "close", lambda: None)()
+                    mav.attach(None)
+                elif event == "start":
+                    link, logs, mission = onboard(faulted.onboard_rng(), True)
+                mav.tick()
+                if faulted is None or faulted.onboard_up:
+                    mission.tick()
+                if pace is not None and (ahead_s := vehicle.t_s / pace - (time.perf_counter() - wall0)) > 0:
+                    time.sleep(ahead_s)
     finally:
         logs.close()
         if tlog is not None:

@@ -39,7 +39,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.cosim import AIRFRAME_STEPS_PER_TICK, WorldFrames, mission_config, time_limit_s  # noqa: E402
+from cosim.cosim import (AIRFRAME_STEPS_PER_TICK, WorldFrames, mission_config, one_blas_thread,  # noqa: E402
+                         time_limit_s)
 from cosim.onboard.mavlink.link import Link  # noqa: E402
 from cosim.onboard.mission import Mission  # noqa: E402
 from cosim.onboard.mavlink.transport import memory_pipe  # noqa: E402
@@ -48,7 +49,8 @@ from cosim.world import World  # noqa: E402
 
 
 def timed_mission(scenario) -> dict:
-    """The loop of cosim.run_mission with a timer around each part (no logs, no plots)."""
+    """The loop of cosim.run_mission (one BLAS thread, as there) with a timer around each part
+    (no logs, no plots)."""
     t0 = time.perf_counter()
     world = World(scenario)
     vehicle = world.vehicle
@@ -73,18 +75,19 @@ def timed_mission(scenario) -> dict:
     limit = time_limit_s(scenario)
     pc = time.perf_counter
     loop0 = pc()
-    while not mission.finished and vehicle.t_s < limit:
-        s0 = pc()
-        vehicle.step(AIRFRAME_STEPS_PER_TICK)
-        world.record_position()
-        s1 = pc()
-        world.mav.tick()
-        s2 = pc()
-        mission.tick()
-        s3 = pc()
-        parts["vehicle_s"] += s1 - s0
-        parts["mavlink_vehicle_s"] += s2 - s1
-        parts["mission_s"] += s3 - s2
+    with one_blas_thread():  # as run_mission flies it
+        while not mission.finished and vehicle.t_s < limit:
+            s0 = pc()
+            vehicle.step(AIRFRAME_STEPS_PER_TICK)
+            world.record_position()
+            s1 = pc()
+            world.mav.tick()
+            s2 = pc()
+            mission.tick()
+            s3 = pc()
+            parts["vehicle_s"] += s1 - s0
+            parts["mavlink_vehicle_s"] += s2 - s1
+            parts["mission_s"] += s3 - s2
     loop_s = pc() - loop0
     parts["mission_s"] -= parts.get("sniffer_s", 0.0)
     sim_s = vehicle.t_s

@@ -36,6 +36,9 @@ from cosim.sim.flight.tecs import Tecs, TecsGains
 
 __all__ = ["Autopilot", "AutopilotParams", "Mode", "NavStatus", "ParamView"]
 
+# What Controls(roll, pitch, throttle) runs (a NamedTuple's __new__), without its Python frame: 60 Hz.
+_new_controls = tuple.__new__
+
 
 @dataclass(frozen=True, slots=True)
 class NavStatus:
@@ -371,4 +374,4 @@ class Autopilot:
         thr = tecs.throttle
         thr = last - slew if thr < last - slew else (last + slew if thr > last + slew else thr)
         self._throttle_out = thr
-        return Controls(roll_cmd, pitch_cmd, thr)
+        return _new_controls(Controls, (roll_cmd, pitch_cmd, thr))

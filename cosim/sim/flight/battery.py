@@ -143,7 +143,8 @@ class Battery:
         dq_ah = i * dt_s / 3600.0
         self._consumed_ah += dq_ah
         self._consumed_wh += v * dq_ah
-        self._soc = max(0.0, self._soc - dq_ah / self.capacity_ah)
+        soc -= dq_ah / self.capacity_ah
+        self._soc = soc if soc > 0.0 else 0.0  # max(0.0, soc), NaN included, without the call
 
     # -------------------------------------------------------------- faults (for a fault injector)
 
