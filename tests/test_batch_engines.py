@@ -122,3 +122,28 @@ def test_resume_of_a_folder_that_is_not_a_batch_is_one_clear_error(scenario_path
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "nowhere:8786")  # read when --scheduler is not given
     assert cli_main(["batch", str(scenario_path), "--quiet"]) == 2
     assert "--scheduler 'nowhere:8786': expected tcp://HOST:PORT" in capsys.readouterr().err
+
+
+def test_compare_on_a_dask_cluster_gives_the_pools_compare_json(scenario_path, cluster, tmp_path, monkeypatch):
+    import cosim.app.engines as engines
+
+    flown = []  # the runs the cluster was given, by method
+    dask_run = engines.DaskEngine.run
+
+    def counting(self, fn, jobs):
+        jobs = list(jobs)
+        flown.append([j.overrides[-1].split("=")[1] for j in jobs])
+        return dask_run(self, fn, jobs)
+
+    monkeypatch.setattr(engines.DaskEngine, "run", counting)
+
+    def compare(out, *engine):
+        assert cli_main(["compare", str(scenario_path), "--methods", "paper,bayes", "--runs", "2", "--out", str(out),
+                         "--quiet", "--set", SETS[0], *engine]) == 0
+        return json.loads((out / "compare.json").read_text())
+
+    pool = compare(tmp_path / "pool", "--jobs", "2")
+    assert flown == []
+    dask = compare(tmp_path / "dask", "--scheduler", cluster.scheduler_address)
+    assert dask == pool and pool["runs"] == 2 and list(pool["methods"]) == ["paper", "bayes"]
+    assert flown == [["paper"] * 2, ["bayes"] * 2]  # each method's two runs went to the cluster

@@ -102,7 +102,7 @@ def test_an_interrupted_compare_keeps_the_pairs_it_finished(tmp_path, monkeypatc
     """Ctrl-C during the second method: compare.json pairs the seeds both finished, marked interrupted."""
     import cosim.app.batch as batch_mod
 
-    def fake_batch(scenario_path, out_dir, runs, jobs, overrides, seed0, progress=True):
+    def fake_batch(scenario_path, out_dir, runs, jobs, overrides, seed0, progress=True, scheduler=None):
         method = overrides[-1].split("=")[1]
         done = PAPER if method == "paper" else [s for s in BAYES if s["seed"] != 3]  # bayes stops before seed 3
         for s in done:

@@ -38,7 +38,9 @@ def add_arguments(p) -> None:
                    help=f"comma list of planner.method values, the first the reference "
                         f"(default {','.join(METHODS)})")
     p.add_argument("--runs", type=int, default=100, help="number of seeds, the same for every method (default 100)")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    from cosim.app.commands import engine_arguments
+
+    engine_arguments(p)  # --jobs, --scheduler: as cosim batch
     p.add_argument("--seed0", type=int, default=None, help="first seed (default: the scenario's)")
     p.add_argument("--out", help="comparison folder, one subfolder per method (default runs/NAME-compare)")
     p.add_argument("--set", action="append", default=[], metavar="KEY.PATH=VALUE",
@@ -77,6 +79,9 @@ def main(args) -> int:
     scenario = load_scenario(args.scenario, args.set)  # a bad --set is reported before anything flies
     for m in methods:  # and so is one that only this method's settings reject
         load_scenario(args.scenario, [*args.set, f"planner.method={m}"])
+    from cosim.app.commands import scheduler_address
+
+    scheduler = scheduler_address(args)
     seed0 = scenario.seed if args.seed0 is None else args.seed0
     seeds = list(range(seed0, seed0 + args.runs))
     out = Path(args.out) if args.out else Path("runs") / f"{scenario.name}-compare"
@@ -87,7 +92,7 @@ def main(args) -> int:
                 print(f"cosim compare: {m}, {args.runs} runs from seed {seed0} -> {out / m}", file=sys.stderr,
                       flush=True)
             run_batch(args.scenario, out / m, args.runs, args.jobs, (*args.set, f"planner.method={m}"), seed0,
-                      progress=not args.quiet)
+                      progress=not args.quiet, scheduler=scheduler)
     except KeyboardInterrupt:
         # As `cosim batch`: the runs finished so far (on every method) are compared.
         try:
