@@ -223,10 +223,11 @@ class Vehicle:
         two_pi = 2.0 * math.pi
         for _ in range(ticks):
             # Airframe._write_controls: saturate; a NaN command (x != x) is held neutral / idle.
+            # (The same values as its min(1.0, max(-1.0, x)), without the six builtin calls.)
             roll, pitch, duty = controls
-            roll = min(1.0, max(-1.0, roll)) if roll == roll else 0.0
-            pitch = min(1.0, max(-1.0, pitch)) if pitch == pitch else 0.0
-            duty = min(1.0, max(0.0, duty)) if duty == duty else 0.0
+            roll = (-1.0 if roll < -1.0 else (1.0 if roll > 1.0 else roll)) if roll == roll else 0.0
+            pitch = (-1.0 if pitch < -1.0 else (1.0 if pitch > 1.0 else pitch)) if pitch == pitch else 0.0
+            duty = (0.0 if duty <= 0.0 else (1.0 if duty > 1.0 else duty)) if duty == duty else 0.0  # -0.0 -> 0.0 too
             set_ail(roll)
             set_elev(-pitch)
             set_thr(duty * af_supply / MOTOR_MAX_VOLTS)
