@@ -10,7 +10,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from cosim.geo import GeoOrigin
 from cosim.onboard.mavlink.transport import memory_pipe
-from cosim.sim.flight.gps import GaussMarkov3, GpsModel
+from cosim.sim.flight.gps import GaussMarkov3, GpsModel, NormalStream
 from cosim.sim.mavlink.endpoint import DEFAULT_RATES_HZ, MavlinkVehicle
 from cosim.sim.flight.vehicle import Vehicle
 
@@ -266,6 +266,29 @@ def test_gauss_markov_error_has_its_stationary_spread():
     assert lag1 == pytest.approx(math.exp(-0.5), abs=0.05)                  # exp(-dt / tau)
     model = GpsModel(np.random.default_rng(0), rate_hz=5.0)
     assert model.due(0.0) and (model.fix(0.0, 0, 0, 50, (0, 0, 0)) is not None) and not model.due(0.1)
+
+
+def test_gps_fixes_draw_what_direct_draws_of_their_generator_give():
+    # NormalStream fetches the generator's normals in blocks: each fix must still carry the
+    # draws a direct standard_normal(3) for the bias and (6) for the noise give, in that order.
+    model = GpsModel(np.random.default_rng(4), rate_hz=5.0, sigma_h_m=1.2, sigma_v_m=2.0, tau_s=60.0,
+                     white_m=0.3, vel_noise_mps=0.1)
+    rng = np.random.default_rng(4)
+    bias = [s * float(x) for s, x in zip((1.2, 1.2, 2.0), rng.standard_normal(3))]
+    for k in range(300):  # past several of its blocks
+        t = 0.2 * k
+        f = model.fix(t, 10.0, 20.0, 80.0, (1.0, 2.0, 0.0))
+        if k:
+            phi = math.exp(-(t - 0.2 * (k - 1)) / 60.0)
+            c = math.sqrt(1.0 - phi * phi)
+            w = rng.standard_normal(3).tolist()
+            bias = [phi * b + s * c * x for b, s, x in zip(bias, (1.2, 1.2, 2.0), w)]
+        z = rng.standard_normal(6).tolist()
+        assert (f.east_m, f.north_m, f.up_m) == (10.0 + bias[0] + 0.3 * z[0], 20.0 + bias[1] + 0.3 * z[1],
+                                                 80.0 + bias[2] + 0.3 * z[2]), k
+        assert f.vel_ned_mps == (1.0 + 0.1 * z[3], 2.0 + 0.1 * z[4], 0.1 * z[5]), k
+    stream, direct = NormalStream(np.random.default_rng(9)), np.random.default_rng(9)
+    assert stream.take(700) == direct.standard_normal(700).tolist()  # longer than a block
 
 
 def test_wind_reports_where_it_comes_from():

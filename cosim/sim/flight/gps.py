@@ -41,15 +41,43 @@ class GpsFix:
     satellites: int
 
 
+class NormalStream:
+    """Standard normal draws of one generator, fetched BLOCK at a time.
+
+    numpy's Generator fills an array draw by draw, so these are the numbers, in the order, that
+    drawing each few directly would give - without a numpy call (~2 us) for every three.
+    From its first `take` the stream is ahead of what it handed out: every later draw of that
+    generator must come through it (draws before the first take are not affected).
+    """
+
+    BLOCK = 512
+
+    def __init__(self, rng: np.random.Generator):
+        self._rng = rng
+        self._buf: list[float] = []
+        self._i = 0
+
+    def take(self, k: int) -> list[float]:
+        """The next k standard normal draws."""
+        i, j = self._i, self._i + k
+        if j > len(self._buf):
+            self._buf = self._buf[i:] + self._rng.standard_normal(max(self.BLOCK, k)).tolist()
+            i, j = 0, k
+        self._i = j
+        return self._buf[i:j]
+
+
 class GaussMarkov3:
     """Three independent first-order Gauss-Markov errors (east, north, up), metres.
 
     Plain floats, not numpy arrays: it runs at 5-10 Hz inside the co-simulation
-    loop, where small-array overhead would dominate.
+    loop, where small-array overhead would dominate. normals: the NormalStream of
+    `rng` when another user of `rng` draws through it too (default: its own).
     """
 
-    def __init__(self, rng: np.random.Generator, sigma_h_m: float, sigma_v_m: float, tau_s: float):
-        self._rng = rng
+    def __init__(self, rng: np.random.Generator, sigma_h_m: float, sigma_v_m: float, tau_s: float,
+                 normals: NormalStream | None = None):
+        self._normals = NormalStream(rng) if normals is None else normals
         self._sigma = (sigma_h_m, sigma_h_m, sigma_v_m)
         self.tau_s = tau_s
         w = rng.standard_normal(3)
@@ -62,7 +90,7 @@ class GaussMarkov3:
         if self._t_s is not None and t_s > self._t_s:
             phi = math.exp(-(t_s - self._t_s) / self.tau_s)
             k = math.sqrt(1.0 - phi * phi)
-            w = self._rng.standard_normal(3).tolist()
+            w = self._normals.take(3)
             b, s = self.bias_m, self._sigma
             self.bias_m = (phi * b[0] + s[0] * k * w[0], phi * b[1] + s[1] * k * w[1], phi * b[2] + s[2] * k * w[2])
         self._t_s = t_s
@@ -78,8 +106,8 @@ class GpsModel:
         if rate_hz <= 0:
             raise ValueError("GPS rate must be > 0 Hz")
         self.period_s = 1.0 / rate_hz
-        self._rng = rng
-        self._bias = GaussMarkov3(rng, sigma_h_m, sigma_v_m, tau_s)
+        self._normals = NormalStream(rng)  # the bias and the white noise draw from one stream
+        self._bias = GaussMarkov3(rng, sigma_h_m, sigma_v_m, tau_s, self._normals)
         self._white_m = white_m
         self._vel_noise_mps = vel_noise_mps
         self._h_acc_m = math.hypot(sigma_h_m, white_m)
@@ -96,7 +124,7 @@ class GpsModel:
         nxt = self.next_fix_s + self.period_s
         self.next_fix_s = nxt if nxt > t_s + 1e-6 else t_s + self.period_s
         b = self._bias.at(t_s)
-        z = self._rng.standard_normal(6).tolist()   # 3 position (white) + 3 velocity noises
+        z = self._normals.take(6)   # 3 position (white) + 3 velocity noises
         w, v = self._white_m, self._vel_noise_mps
         vel = (vel_ned_mps[0] + v * z[3], vel_ned_mps[1] + v * z[4], vel_ned_mps[2] + v * z[5])
         return GpsFix(t_s, east_m + b[0] + w * z[0], north_m + b[1] + w * z[1], up_m + b[2] + w * z[2], vel,
