@@ -13,6 +13,9 @@ property nodes (about 1.1 us against 4-6 us for building the full state;
 tools/bench_vehicle.py, docs/benchmarks.md). It converts with the airframe's own constants and
 ECEF->ENU map, and tests/test_vehicle.py checks it against `Airframe.state`
 field by field. The full state is built only when `state` is asked for.
+`_run_ticks`, the 60 Hz loop, carries the same read, the airframe's step and its
+control write inline (the same expressions): their call frames were a tenth of a
+co-simulation (docs/benchmarks.md, issue 15).
 """
 
 from __future__ import annotations
