@@ -86,7 +86,7 @@ class Device:
     seq: int
     rssi_dbm: int
     rx_enu: tuple | None
-    range_m: tuple = (math.inf, 0.0)  # (farthest, nearest) distance the last reading allows, margin included
+    range_m: tuple  # (farthest, nearest) distance the last reading allows, margin included
     frames: int = 0
     addresses: int = 1
     keys: set = field(default_factory=set)

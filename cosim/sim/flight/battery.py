@@ -131,13 +131,7 @@ class Battery:
         """
         i = float(current_a)
         soc = self._soc
-        if 0.0 < soc < 1.0:  # ocv_per_cell inlined (called at 60 Hz): the same interpolation
-            k = bisect.bisect_right(_SOC, soc)
-            s0, v0 = _SOC[k - 1], _OCV[k - 1]
-            ocv = v0 + (_OCV[k] - v0) * (soc - s0) / (_SOC[k] - s0)
-        else:
-            ocv = ocv_per_cell(soc)
-        v = self.cells * ocv - i * self.internal_resistance_ohm - self._sag_v
+        v = self.cells * ocv_per_cell(soc) - i * self.internal_resistance_ohm - self._sag_v
         self._current_a = i
         self._voltage_v = v
         dq_ah = i * dt_s / 3600.0

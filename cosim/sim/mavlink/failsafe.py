@@ -159,9 +159,7 @@ class Failsafes:
         position for update(). The checks keep their CHECK_RATE_HZ grid either way."""
         if not self.due(t_s):
             return False
-        version = getattr(self.params, "version", None)
-        if version is None:
-            return False
+        version = self.params.version
         if version != self._off_version:
             p = self.params
             self._all_off = (not p["FS_GCS_ENABL"] and not p["FENCE_ENABLE"]

@@ -18,8 +18,7 @@ the short stage follows the loss of the GCS / companion heartbeat (failsafe.py).
 
 from __future__ import annotations
 
-import math
-
+from cosim.checks import finite
 from cosim.errors import UserError
 
 # Accepted values: a tuple of allowed numbers, or (lo, hi) as a closed range marked "range".
@@ -87,12 +86,7 @@ class FailsafeParams:
         if name not in FAILSAFE_PARAMS:
             raise UserError(f"unknown failsafe parameter {name!r}")
         _, kind, allowed, meaning = FAILSAFE_PARAMS[name]
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise UserError(f"{name} = {value!r} is not a number") from None
-        if not math.isfinite(v):
-            raise UserError(f"{name} = {value!r} is not a finite number")
+        v = finite(name, value)
         if kind == _CHOICES and v not in allowed:
             raise UserError(f"{name} = {v:g} not supported ({meaning})")
         if kind == _RANGE and not allowed[0] <= v <= allowed[1]:
